@@ -5,7 +5,7 @@ pixel centres at integers) and the scale (sx, sy) in pixels per unit:
 
     a = (c - u) / sx,  b = (r - v) / sy                         pixel offset, image axes (b grows downwards)
     cartesian:  (x, y) = (a, b)
-    parabolic:  (x, y) = (a b, (b^2 - a^2) / 2)                 (a, b) read as parabolic coordinates
+    parabolic:  (x, y) = (a b, (b - a)(b + a) / 2)              (a, b) read as parabolic coordinates
     p = [zeta e_zeta, x e_x, y e_y, z e_z]                      the point of Eq. 47 (kernels.metric)
     f = surface_value(p, quantity)                              Eq. 47's scalar (det by default)
     t = (|f| / |f_ref|)^(1/d)                                   d = degree of the quantity in p (24 det, 6 else)
@@ -54,7 +54,11 @@ def mask_value(r: int, c: int, u: wp.float64, v: wp.float64, isx: wp.float64, is
     y = b
     if form == FORM_PARABOLIC:
         x = a * b
-        y = (b * b - a * a) * _HALF
+        # (b - a)(b + a), not b b - a a: CUDA (nvcc's default --fmad=true) contracts the latter into
+        # fma(b, b, -(a a)), which leaves a a's rounding error where |b| = |a|, so the zero lines b = +-a of det came
+        # out ~1e-4 instead of 0. Here no product feeds an addition (nothing to fuse, on any backend or fusion
+        # setting) and one factor is exactly 0 on those lines; it is also the more accurate form near them.
+        y = (b - a) * (b + a) * _HALF
     p = wp.vec4d(zeta * e[0], x * e[1], y * e[2], z * e[3])
     n = wp.max(wp.max(wp.abs(p[0]), wp.abs(p[1])), wp.max(wp.abs(p[2]), wp.abs(p[3])))
     if not wp.isfinite(n):
@@ -82,6 +86,7 @@ def finish(m: wp.float64, invert: int, threshold: wp.float64) -> wp.float32:
 @wp.func
 def to_u8(mf: wp.float32) -> wp.uint8:
     """round(255 mf), ties up; NaN gives 0 (mf is in [0, 1] or NaN)."""
+    # 255 mf is exact in float64 (8 + 24 significant bits), so a fused multiply-add gives the same result
     if not wp.isfinite(mf):
         return wp.uint8(0)
     return wp.uint8(wp.floor(wp.float64(255.0) * wp.float64(mf) + _HALF))

@@ -99,18 +99,22 @@ def _build(T):
     def _dominant(x: wp.array4d(dtype=v4), out: wp.array4d(dtype=wp.int32)):
         i, j, k, l = wp.tid()
         p = x[i, j, k, l]
-        m0 = wp.abs(p[0])
-        m1 = wp.abs(p[1])
-        m2 = wp.abs(p[2])
-        m3 = wp.abs(p[3])
         r = wp.int32(-1)
-        # NaN fails every comparison; the origin lies in all six planes: both undefined (-1)
-        if m0 >= zero and m1 >= zero and m2 >= zero and m3 >= zero:
+        # NaN is rejected by an explicit test up front, never left to comparisons or max/min, whose NaN rules
+        # differ between backends: CUDA's compiler folded the former guard |p_i| >= 0 to true (it is absent from
+        # the SASS) and its fmaxf/fminf drop a NaN operand, so NaN points got plane 5. Past this line every
+        # comparison and max/min is NaN-free, so both backends agree by construction
+        if not wp.isnan(p):
+            m0 = wp.abs(p[0])
+            m1 = wp.abs(p[1])
+            m2 = wp.abs(p[2])
+            m3 = wp.abs(p[3])
             # the longest projection has the two largest magnitudes; compare them exactly, no squares
             # (no overflow, no rounding ties): t1 the largest, t2 the second largest (max of pairwise mins)
             t1 = wp.max(wp.max(m0, m1), wp.max(m2, m3))
             t2 = wp.max(wp.max(wp.max(wp.min(m0, m1), wp.min(m0, m2)), wp.max(wp.min(m0, m3), wp.min(m1, m2))),
                         wp.max(wp.min(m1, m3), wp.min(m2, m3)))
+            # the origin lies in all six planes: undefined (-1)
             if t1 > zero:
                 # ties: the first plane in E1..E6 order
                 if is_top(m1, m0, t1, t2):

@@ -32,7 +32,7 @@ import warp as wp
 
 from ._arrays import Call, read_arg, to_numpy, wp_scalar
 from .kernels import mask as _k
-from .metric import SURFACE_QUANTITIES, metric_surface
+from .metric import SURFACE_QUANTITIES
 
 #: the mask forms of Fig. 14
 FORMS = {"cartesian": _k.FORM_CARTESIAN, "parabolic": _k.FORM_PARABOLIC}
@@ -73,11 +73,40 @@ def _scale(scale, h: int, w: int) -> tuple[float, float]:
     return float(v[0]), float(v[1])
 
 
+#: (R^1 axis, second R^2 axis) of the six paths, Eq. 38-43, as in kernels.metric.path_matrix
+_PATH_AXES = ((3, 1), (3, 2), (1, 3), (1, 2), (2, 1), (2, 3))
+
+
+def _host_surface(p: np.ndarray, quantity: str) -> float:
+    """Eq. 47's scalar at one point [S, X, Y, Z] in NumPy float64, the kernels' definition (kernels.metric).
+
+    On the host, not a CPU launch: a CUDA-only Warp (no CPU compiler) must still build masks on the GPU.
+    """
+    mats = []
+    for a, b in _PATH_AXES:
+        m = np.zeros((4, 4))
+        m[0, a] = m[1, a] = p[a]
+        m[1, b] = p[b]
+        m[2, 1:] = p[1:]
+        m[3, 1:] = -p[1:]
+        m[3, 0] = p[0]
+        mats.append(m)
+    if quantity == "det":
+        return float(np.prod([np.linalg.det(m) for m in mats]))
+    P = mats[0]
+    for m in mats[1:]:
+        P = P @ m
+    if quantity == "trace":
+        return float(np.trace(P))
+    mx = np.abs(P).max()  # scaled like the kernel's Frobenius norm, so squares do not overflow
+    return float(np.linalg.norm(P / mx) * mx) if mx > 0 and np.isfinite(mx) else float(mx)
+
+
 @lru_cache(maxsize=64)
 def _reference(quantity: str, zeta: float, z: float, e: tuple[float, ...]) -> float:
-    """``|f_ref|^(1/d)``: the surface at x = y = 1, float64 on the host (one small CPU launch, cached)."""
+    """``|f_ref|^(1/d)``: the surface at x = y = 1, float64 on the host (cached)."""
     p = np.array([zeta * e[0], e[1], e[2], z * e[3]], dtype=np.float64)
-    f = float(metric_surface(p, quantity, device="cpu"))
+    f = _host_surface(p, quantity)
     g = abs(f) ** (1.0 / QUANTITY_DEGREE[quantity])
     if not (np.isfinite(g) and g > 0):
         raise ValueError(f"z, zeta, e: the Eq. 47 surface ({quantity}) is {f} at the reference point x = y = 1 "

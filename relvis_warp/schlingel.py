@@ -160,7 +160,9 @@ def schlingel_dominant(points, *, out=None, device=None):
 
     The dominant plane is the E_k whose projection has the largest Euclidean length (a^2 + b^2), i.e. the
     plane of the point's two largest-magnitude coordinates; it is the same for every Fig. 4 form. Ties go
-    to the first plane in E1..E6 order. Undefined (-1) at the origin (it lies in all planes) and for NaN.
+    to the first plane in E1..E6 order. Undefined (-1) at the origin (it lies in all planes) and for a point with
+    a NaN in any coordinate (tested explicitly, so every backend agrees); an infinite coordinate is a largest
+    magnitude like any other (ties between infinities: the first plane).
 
     Args:
         points: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]``.

@@ -136,6 +136,18 @@ def test_center_outside_and_translation(device, rng):
     check_float(far, ref_mask(shape, (-1e4, 3e4))[0])
 
 
+@pytest.mark.parametrize("quantity", ["det", "trace", "frobenius"])
+def test_host_reference_matches_metric_kernel(device, rng, quantity):
+    """The normalisation |f_ref| is computed on the host (no CPU launch, so a CUDA-only Warp can build masks): it
+    is the same Eq. 47 scalar as the metric kernel's."""
+    from relvis_warp import metric_surface
+
+    p = rng.uniform(0.2, 3, (16, 4)) * rng.choice([-1, 1], (16, 4))
+    host = np.array([mk._host_surface(q, quantity) for q in p])
+    np.testing.assert_allclose(host, metric_surface(p, quantity, device=device), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(host, ref_surface(p, quantity), rtol=1e-12, atol=0)
+
+
 # -- properties that follow from the definition -----------------------------------------------------------------
 
 

@@ -207,6 +207,22 @@ def test_dominant_matches_reference(device, dtype, rng):
     np.testing.assert_array_equal(S.schlingel_dominant(ref_fold(p, "positive").astype(dtype), device=device), got)
 
 
+def test_dominant_nan_anywhere_is_undefined(device, dtype, rng):
+    """A NaN in any coordinate gives -1, whatever the others (finite, infinite, zero): the kernel tests NaN
+    explicitly instead of relying on comparison or max/min NaN rules, which differ between backends."""
+    p = random_points(rng, (8, 40), dtype)
+    p[rng.random(p.shape) < 0.2] = np.nan
+    p[:, :4] = [[np.nan, 1, 2, 3], [1, np.nan, 2, 3], [1, 2, np.nan, 3], [1, 2, 3, np.nan]]
+    p[:, 4:8] = [[np.nan, np.inf, np.inf, 0], [0, 0, 0, np.nan], [np.nan] * 4, [-np.inf, np.nan, -np.inf, 1e30]]
+    out = poison(p.shape[:-1], np.int32)
+    got = S.schlingel_dominant(p, out=out, device=device)
+    assert got is out
+    nan = np.isnan(p).any(axis=-1)
+    assert nan.sum() > 40 and (~nan).sum() > 40  # both kinds present
+    np.testing.assert_array_equal(got[nan], -1)
+    np.testing.assert_array_equal(got[~nan], ref_dominant(p[~nan]))
+
+
 @pytest.mark.parametrize("point, index", [
     ([0.5, 1, 2, 3], 3),           # the two largest magnitudes are y, z: E4
     ([-4, 3, 0, 0], 0),            # zeta and x: E1
