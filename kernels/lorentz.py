@@ -13,6 +13,12 @@ import warp as wp
 
 FLOATS = (wp.float32, wp.float64)
 
+#: grid-stride kernels (boost, rotate4d): CUDA blocks of STRIDED_BLOCK threads, ``strided_blocks`` of them per SM
+#: (in each kernel namespace). Their launch bounds (STRIDED_BLOCK, strided_blocks) cap registers at
+#: 65536 / (256 strided_blocks) per thread, so the wrapper's grid of SMs x strided_blocks blocks is resident at once:
+#: one wave, every thread the same share of vectors, no second wave of blocks
+STRIDED_BLOCK = 256
+
 
 def _build(T):
     v3 = wp.types.vector(3, T)
@@ -52,15 +58,20 @@ def _build(T):
         return m44(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan)
 
     @wp.func
+    def boost_vec_pre(x: v4, b: v3, g: T, c: T) -> v4:
+        """``boost_vec`` given Gamma ``g`` and ``c = g g / (1 + g)`` of a valid velocity b (set-up hoisted)."""
+        bx = b[0] * x[1] + b[1] * x[2] + b[2] * x[3]
+        # spatial block delta_ij + Gamma^2/(1+Gamma) b_i b_j: exact identity at b = 0 (CONVENTIONS.md)
+        k = c * bx - g * x[0]
+        return v4(g * (x[0] - bx), x[1] + k * b[0], x[2] + k * b[1], x[3] + k * b[2])
+
+    @wp.func
     def boost_vec(x: v4, b: v3) -> v4:
         """Passive boost (Eq. 8) of one four-vector, without forming the matrix."""
         if not valid_beta(b):
             return v4(nan, nan, nan, nan)
         g = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
-        bx = b[0] * x[1] + b[1] * x[2] + b[2] * x[3]
-        # spatial block delta_ij + Gamma^2/(1+Gamma) b_i b_j: exact identity at b = 0 (CONVENTIONS.md)
-        k = g * g / (one + g) * bx - g * x[0]
-        return v4(g * (x[0] - bx), x[1] + k * b[0], x[2] + k * b[1], x[3] + k * b[2])
+        return boost_vec_pre(x, b, g, g * g / (one + g))
 
     @wp.func
     def boost_mat(b: v3) -> m44:
@@ -146,6 +157,39 @@ def _build(T):
             for l in range(l0, l1):
                 out[i, j, k, l] = boost_vec(x[i, j, k, l], sign * beta[i, j, k, l])
 
+    blocks = 4  # 34 (float32) / 56 (float64) registers on sm_90: within the 64 this allows, no spills
+
+    @wp.kernel(enable_backward=False, name=f"_boost_strided_{sfx}", launch_bounds=(STRIDED_BLOCK, blocks))
+    def _boost_strided(x: wp.array(dtype=v4), beta: wp.array4d(dtype=v3), sign: T, nthreads: int,
+                       out: wp.array(dtype=v4)):
+        # one velocity, contiguous vectors, a fixed grid of nthreads: thread t takes vectors t, t + nthreads, ...,
+        # so a warp's loads stay coalesced while Gamma (a sqrt and a divide) is formed once per thread, not per
+        # vector; the per-vector arithmetic is boost_vec's, so results equal the per-vector kernel's
+        t = wp.tid()
+        n = out.shape[0]
+        b = sign * beta[0, 0, 0, 0]
+        ok = valid_beta(b)
+        g = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
+        c = g * g / (one + g)
+        nanv = v4(nan, nan, nan, nan)
+        i = int(t)
+        # two vectors per step, both loads before either store (out may alias x): twice the loads in flight
+        while i + nthreads < n:
+            p = x[i]
+            q = x[i + nthreads]
+            if ok:
+                out[i] = boost_vec_pre(p, b, g, c)
+                out[i + nthreads] = boost_vec_pre(q, b, g, c)
+            else:
+                out[i] = nanv
+                out[i + nthreads] = nanv
+            i += 2 * nthreads
+        if i < n:
+            if ok:
+                out[i] = boost_vec_pre(x[i], b, g, c)
+            else:
+                out[i] = nanv
+
     @wp.kernel(enable_backward=False, name=f"_matmul44_{sfx}")
     def _matmul44(a: wp.array4d(dtype=m44), b: wp.array4d(dtype=m44), out: wp.array4d(dtype=m44)):
         i, j, k, l = wp.tid()
@@ -218,11 +262,13 @@ def _build(T):
 
     return SimpleNamespace(
         lorentz_factor=_lorentz_factor, rapidity=_rapidity, boost_matrix=_boost_matrix,
-        axis_boost_matrix=_axis_boost_matrix, boost=_boost, matmul44=_matmul44, lorentz_inverse=_lorentz_inverse,
-        affine4=_affine4, boost_velocity=_boost_velocity, wigner=_wigner, check_beta=_check_beta,
-        check_speed=_check_speed, valid_beta=_valid_beta, valid_speed=_valid_speed,
+        axis_boost_matrix=_axis_boost_matrix, boost=_boost, boost_strided=_boost_strided, strided_blocks=blocks,
+        matmul44=_matmul44,
+        lorentz_inverse=_lorentz_inverse, affine4=_affine4, boost_velocity=_boost_velocity, wigner=_wigner,
+        check_beta=_check_beta, check_speed=_check_speed, valid_beta=_valid_beta, valid_speed=_valid_speed,
         # helpers for other kernel modules
-        boost_vec=boost_vec, boost_mat=boost_mat, gamma_of_speed=gamma_of_speed, valid_beta_func=valid_beta,
+        boost_vec=boost_vec, boost_vec_pre=boost_vec_pre, boost_mat=boost_mat, gamma_of_speed=gamma_of_speed,
+        valid_beta_func=valid_beta,
     )
 
 

@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from .lorentz import KERNELS as _LORENTZ
+from .lorentz import STRIDED_BLOCK
 
 FLOATS = (wp.float32, wp.float64)
 
@@ -127,6 +128,32 @@ def _build(T):
             v = rot_vec(1, 3, -one, theta[i, j, k, l], v)
             out[i, j, k, l] = rot_vec(1, 2, one, psi[i, j, k, l], v)
 
+    # float64 keeps its 16 matrix entries in 32 registers: 3 blocks (85 registers) instead of 4 (64) avoids spills
+    blocks = 3 if T == wp.float64 else 4
+
+    @wp.kernel(enable_backward=False, name=f"_rotate4d_strided_{sfx}", launch_bounds=(STRIDED_BLOCK, blocks))
+    def _rotate4d_strided(x: wp.array(dtype=v4), psi: wp.array4d(dtype=T), theta: wp.array4d(dtype=T),
+                          phi: wp.array4d(dtype=T), psi_t: wp.array4d(dtype=T), theta_t: wp.array4d(dtype=T),
+                          phi_t: wp.array4d(dtype=T), nthreads: int, out: wp.array(dtype=v4)):
+        # one angle set, contiguous vectors, a fixed grid of nthreads: thread t takes vectors t, t + nthreads, ...
+        # (coalesced), with Eq. 28's matrix formed once per thread in registers: the rotation4d kernel's product,
+        # applied as lorentz.transform applies it (m x + 0: the zero translation too, so -0 comes out as +0 there)
+        t = wp.tid()
+        n = out.shape[0]
+        m = spatial3(psi[0, 0, 0, 0], theta[0, 0, 0, 0], phi[0, 0, 0, 0]) @ temporal3(
+            psi_t[0, 0, 0, 0], theta_t[0, 0, 0, 0], phi_t[0, 0, 0, 0])
+        z = v4(zero, zero, zero, zero)
+        i = int(t)
+        # two vectors per step, both loads before either store (out may alias x): twice the loads in flight
+        while i + nthreads < n:
+            p = x[i]
+            q = x[i + nthreads]
+            out[i] = m @ p + z
+            out[i + nthreads] = m @ q + z
+            i += 2 * nthreads
+        if i < n:
+            out[i] = m @ x[i] + z
+
     @wp.kernel(enable_backward=False, name=f"_temporal_angles_{sfx}")
     def _temporal_angles(psi: wp.array4d(dtype=T), theta: wp.array4d(dtype=T), phi: wp.array4d(dtype=T),
                          beta: wp.array4d(dtype=v3), out: wp.array4d(dtype=v3)):
@@ -227,7 +254,8 @@ def _build(T):
         out[i, j, k, l] = m
 
     return SimpleNamespace(
-        plane_rotation=_plane_rotation, rotation4d=_rotation4d, rotate4d=_rotate4d, temporal_angles=_temporal_angles,
+        plane_rotation=_plane_rotation, rotation4d=_rotation4d, rotate4d=_rotate4d, rotate4d_strided=_rotate4d_strided,
+        strided_blocks=blocks, temporal_angles=_temporal_angles,
         rotation4d_factored=_rotation4d_factored, rotation4d_small_angle=_rotation4d_small_angle,
         temporal_factor=_temporal_factor, translation4d=_translation4d, translation4d_matrix=_translation4d_matrix,
         dof_four_vector=_dof_four_vector,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import lorentz as _lz
 from ._arrays import Call, to_numpy, wp_scalar
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _lk
@@ -87,7 +88,8 @@ def rotate4d(x, psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None
     """Rotate four-vectors by Eq. 28 without materialising per-vector matrices.
 
     With scalar angles the single matrix is built once and applied (one read and one write per
-    vector); with per-vector angles the six plane rotations are applied in registers.
+    vector: on CUDA each thread of a fixed grid forms it and loops over the vectors); with per-vector
+    angles the six plane rotations are applied in registers.
 
     Args:
         x: four-vectors ``(..., 4)``; six angles in radians ``(...)``, broadcasting with ``x``'s batch.
@@ -97,10 +99,14 @@ def rotate4d(x, psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
     call = Call(device, {"x": (x, (4,))} | {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
     if all(int(np.prod(call.args[n].batch)) == 1 for n in _ANG):
-        from .lorentz import transform
-
+        nthreads = _lz._strided_plan(call, "x", _ANG, _kern(call).strided_blocks)
+        if nthreads:
+            # contiguous vectors: one launch, the matrix in registers (no R array, no zero-translation upload)
+            res = call.output((4,), out=out)
+            _lz._launch_strided(call, _kern(call).rotate4d_strided, "x", res, [call.view(n) for n in _ANG], nthreads)
+            return res.result()
         R = rotation4d(*(call.args[n].dev for n in _ANG), device=call.device)
-        return transform(x, R.reshape((4, 4)) if R.ndim == 2 else R, out=out, device=call.device)
+        return _lz.transform(x, R.reshape((4, 4)) if R.ndim == 2 else R, out=out, device=call.device)
     res = call.output((4,), out=out)
     call.launch_rows(_kern(call).rotate4d, [call.view("x")] + [call.view(n) for n in _ANG] + [res.view])
     return res.result()

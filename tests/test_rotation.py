@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
+import warp as wp
 from conftest import poison, tol
-from test_lorentz import random_beta
+from test_lorentz import STRIDED_SIZES, random_beta, same_on_cpu
 
 import relvis_warp as rv
 
@@ -110,6 +111,41 @@ def test_rotate4d_matches_matrix(device, dtype, rng):
     rv.rotate4d(x, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, out=out2, device=device)
     ref2 = x.astype(np.float64) @ ref_rotation4d(0.1, 0.2, 0.3, 0.4, 0.5, 0.6).T
     np.testing.assert_allclose(out2, ref2, atol=tol(dtype)[1] * 50, rtol=0)
+
+
+@pytest.mark.parametrize("n", STRIDED_SIZES)
+def test_rotate4d_strided_plan(device, dtype, rng, monkeypatch, n):
+    """One angle set: the grid-stride kernel (forced on the CPU too) gives the rotation4d + transform results."""
+    x = (rng.normal(size=(n, 4)) * 3).astype(dtype)
+    ang = rng.uniform(-np.pi, np.pi, 6).astype(dtype)
+    monkeypatch.setattr(rv.lorentz, "_FORCE_PLAN", "strided")
+    out = poison((n, 4), dtype)
+    got = rv.rotate4d(x, *ang, out=out, device=device)
+    assert got is out
+    ref = x.astype(np.float64) @ ref_rotation4d(*ang).T
+    np.testing.assert_allclose(got, ref, atol=tol(dtype)[1] * 50 * 3, rtol=0)
+    monkeypatch.setattr(rv.lorentz, "_FORCE_PLAN", "rows")
+    same_on_cpu(device, got, rv.rotate4d(x, *ang, device=device), dtype)
+
+
+def test_rotate4d_strided_plan_device_angles_in_place(device, rng, monkeypatch):
+    monkeypatch.setattr(rv.lorentz, "_FORCE_PLAN", "strided")
+    a6 = (0.1, -0.2, 0.3, 0.4, 0.5, 0.6)
+    x = rng.normal(size=(4, 9, 13, 4)).astype(np.float32)
+    ang = [wp.array(np.array([a], np.float32), dtype=wp.float32, device=device) for a in a6]
+    want = rv.rotate4d(x, *ang, device=device)
+    assert want.shape == x.shape
+    np.testing.assert_allclose(want, x @ ref_rotation4d(*a6).T, atol=1e-5, rtol=0)
+    wx = wp.array(x, dtype=wp.float32, device=device)
+    assert rv.rotate4d(wx, *ang, out=wx) is wx  # out aliasing x
+    np.testing.assert_array_equal(wx.numpy(), want)
+    # 0-d angles keep x's batch; size-1 dims in the angles add leading dims, as NumPy broadcasting does
+    for angles, shape in [([np.float32(v) for v in a6], (13, 4)), ([[[v]] for v in a6], (1, 13, 4))]:
+        got = rv.rotate4d(x[0, 0], *angles, device=device)
+        assert got.shape == shape
+        monkeypatch.setattr(rv.lorentz, "_FORCE_PLAN", "rows")
+        same_on_cpu(device, got, rv.rotate4d(x[0, 0], *angles, device=device), np.float32)
+        monkeypatch.setattr(rv.lorentz, "_FORCE_PLAN", "strided")
 
 
 def test_temporal_angles(device, dtype, rng):
