@@ -13,7 +13,10 @@ is reopened). ``start``/``stop``/``step`` select container frames ``range(start,
 ``start`` are decoded and dropped (exact, not a keyframe seek).
 
 * :class:`VideoSource`: ``backend="opencv"`` (``cv2.VideoCapture``, the default) or ``"pyav"`` (the optional
-  ``av`` package, threaded decoding). Timestamps are the presentation timestamps relative to the stream's start
+  ``av`` package, threaded decoding). :func:`open_source` also takes ``"nvdec"``
+  (:class:`relvis_warp.io.nvdec.NvdecSource`: NVDEC decoding, frames as ``wp.array`` s on the CUDA device, the same
+  timestamps and counts as ``"opencv"``) and ``"auto"`` (nvdec on a CUDA device when PyNvVideoCodec imports).
+  Timestamps are the presentation timestamps relative to the stream's start
   (OpenCV's ``CAP_PROP_POS_MSEC``; PyAV's ``(pts - start_time) * time_base``, exact), in ns. When the container
   gives none (no pts, or the first frames do not increase), they are ``round(index * 1e9 / fps)`` and
   ``info()["timestamps"]`` says ``"index/fps"`` instead of ``"container"``.
@@ -73,8 +76,14 @@ __all__ = [
     "with_frame_timestamps",
 ]
 
-BACKENDS = ("opencv", "pyav")
-"""The video decoders :class:`VideoSource` takes: ``"opencv"`` (default) and ``"pyav"`` (optional ``av``)."""
+BACKENDS = ("opencv", "pyav", "nvdec", "auto")
+"""The video backends :func:`open_source` takes: ``"opencv"`` (default) and ``"pyav"`` (optional ``av``), the CPU
+decoders of :class:`VideoSource`; ``"nvdec"`` (:class:`relvis_warp.io.nvdec.NvdecSource`, optional PyNvVideoCodec:
+frames decoded and kept on the CUDA device) and ``"auto"`` (nvdec when the device is CUDA and PyNvVideoCodec imports,
+else opencv)."""
+
+CPU_BACKENDS = ("opencv", "pyav")
+"""The decoders :class:`VideoSource` itself takes."""
 
 CHANNELS = (1, 3)
 
@@ -128,6 +137,8 @@ class FrameSource:
     """
 
     _kind = "source"
+    device_frames = False
+    """True where frames are ``wp.array`` s on a CUDA device (:class:`~relvis_warp.io.nvdec.NvdecSource`)."""
 
     def __init__(self):
         self._closed = False
@@ -412,8 +423,9 @@ class VideoSource(FrameSource):
     def __init__(self, path, backend: str = "opencv", *, start: int = 0, stop: int | None = None, step: int = 1):
         super().__init__()
         self._path = _fspath(path)
-        if backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        if backend not in CPU_BACKENDS:
+            hint = " (use open_source(path, backend=...) or NvdecSource for it)" if backend in BACKENDS else ""
+            raise ValueError(f"backend: expected one of {CPU_BACKENDS}, got {backend!r}{hint}")
         self._kind = backend
         self._start, self._stop, self._step = _check_range(start, stop, step)
         if not os.path.exists(self._path):
@@ -431,8 +443,11 @@ class VideoSource(FrameSource):
             warn(f"{self._path}: the video has a {self._meta['rotation']} degree rotation tag, which the pyav "
                  "backend does not apply (the opencv backend does); frames are as stored")
 
+    def _new_reader(self):
+        return (_CvReader if self._kind == "opencv" else _AvReader)(self._path)
+
     def _open(self) -> _Position:
-        reader = (_CvReader if self._kind == "opencv" else _AvReader)(self._path)
+        reader = self._new_reader()
         self._readers.append(reader)
         try:
             prev = None
@@ -782,6 +797,20 @@ class RetimedSource(FrameSource):
         return self._inner.ended_early
 
     @property
+    def device_frames(self) -> bool:
+        return self._inner.device_frames
+
+    @property
+    def order(self) -> str:
+        """The inner source's channel order (``"bgr"`` unless it says otherwise)."""
+        return getattr(self._inner, "order", "bgr")
+
+    @property
+    def ring(self) -> int | None:
+        """The inner source's frame-buffer ring (a frame is valid until ``ring`` more are pulled), or None."""
+        return getattr(self._inner, "ring", None)
+
+    @property
     def timestamps_ns(self) -> np.ndarray:
         """The sensor-clock timestamps of the frames this source yields (known before decoding), int64."""
         fc = self._inner.frame_count
@@ -834,14 +863,38 @@ def with_frame_timestamps(source: FrameSource, frames, *, reference: str = "star
     return RetimedSource(source, frames, reference=reference)
 
 
+def _open_video(path: str, backend: str, device, start: int, stop: int | None, step: int) -> FrameSource:
+    """A video file with ``backend`` (see :data:`BACKENDS`), with the nvdec -> opencv fallback."""
+    if backend in CPU_BACKENDS:
+        return VideoSource(path, backend, start=start, stop=stop, step=step)
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+    from . import nvdec
+
+    if backend == "auto" and not nvdec.use_nvdec(device):
+        return VideoSource(path, "opencv", start=start, stop=stop, step=step)
+    nvdec.pynvvideocodec()  # backend="nvdec" without PyNvVideoCodec: NvdecUnavailable, naming the extra
+    try:
+        return nvdec.NvdecSource(path, "cuda:0" if device is None else device, start=start, stop=stop, step=step)
+    except nvdec.NvdecUnsupported as e:
+        warn(f"{path}: NVDEC cannot decode it ({e.problem}); decoding it with OpenCV instead")
+    return VideoSource(path, "opencv", start=start, stop=stop, step=step)
+
+
 def open_source(source, backend: str = "opencv", *, start: int = 0, stop: int | None = None, step: int = 1,
-                frame_timestamps=None, camera: str = "cam0") -> FrameSource:
+                frame_timestamps=None, camera: str = "cam0", device=None) -> FrameSource:
     """Open a frame source from a path (or pass one through).
 
     * a :class:`FrameSource`: returned as is (``start``/``stop``/``step`` must be left at their defaults);
     * a NumPy array or a list/tuple of frames: :class:`MemorySource`;
     * a directory holding ``<camera>/data.csv`` or ``data.csv``, or a ``.csv`` file: :class:`ImageSequence`;
-    * any other file: :class:`VideoSource` with ``backend``.
+    * any other file: a video with ``backend`` (:data:`BACKENDS`): :class:`VideoSource` for ``"opencv"`` and
+      ``"pyav"``; :class:`~relvis_warp.io.nvdec.NvdecSource` on ``device`` (default ``"cuda:0"``) for ``"nvdec"``;
+      for ``"auto"`` NvdecSource when ``device`` (default: :func:`relvis_warp.default_device`) is CUDA and
+      PyNvVideoCodec imports, else the OpenCV VideoSource. A file NVDEC refuses (its codec, a 10-bit or 4:4:4
+      stream) is opened with OpenCV instead, with one :class:`~relvis_warp.errors.RelvisWarning` naming the file
+      and the reason; ``"nvdec"`` without PyNvVideoCodec raises :class:`~relvis_warp.io.nvdec.NvdecUnavailable`
+      (an ``ImportError``) naming the ``nvdec`` extra.
 
     ``frame_timestamps`` (a frames CSV path) wraps the result with :func:`with_frame_timestamps`.
     """
@@ -858,7 +911,7 @@ def open_source(source, backend: str = "opencv", *, start: int = 0, stop: int | 
         if os.path.isdir(path) or path.lower().endswith(".csv"):
             src = ImageSequence(path, camera=camera, start=start, stop=stop, step=step)
         else:
-            src = VideoSource(path, backend, start=start, stop=stop, step=step)
+            src = _open_video(path, backend, device, start, stop, step)
     if frame_timestamps is not None:
         try:
             src = with_frame_timestamps(src, frame_timestamps)
