@@ -1,37 +1,283 @@
 """The fused per-frame pass: superimposition, sensor maps, histograms and green counts in one read of the frame.
 
-Per frame three launches run, all with fixed arguments (so a CUDA graph can replay them):
+Per frame, with M map axes, and all arguments fixed (so a CUDA graph can replay the launches):
 
-1. ``_begin`` (M x 256 threads): lambda of every map from the previous and current samples (Eq. 55, with the
-   project's policies) and the map tables (Eq. 56); zeroes the frame's histograms and counters.
-2. the pixel pass (``_pass_tiled`` on CUDA, ``_pass_rows`` on CPU): each input byte is read once; it updates the
-   sliding-window N_k (Eq. 48), writes the requested map images, counts the byte into the image histogram and
-   the uint8 view of N_k into the superimposition histogram; per pixel, the strict-green test of each map.
-3. ``_end`` (M x C threads): the map histograms from the image histogram through the tables (no pixel pass),
-   the window bookkeeping, and the samples kept for the next frame.
+CPU (``_begin``, ``_pass_rows``, ``_end``): ``_begin`` (M x 256 threads) computes lambda of every map from the
+previous and current samples (Eq. 55, with the project's policies) and the map tables (Eq. 56) and zeroes the
+counters; the row kernel reads each byte once, updates the sliding-window N_k (Eq. 48), writes the requested map
+images and the uint8 view of N_k, counts the byte and the view into their histograms with plain increments (Warp's
+CPU backend runs threads one after another) and, per pixel, the strict-green test of each map; ``_end`` (M x C
+threads) pushes the image histogram through the tables (the map histograms: no pixel pass) and keeps the samples
+for the next frame.
 
-CUDA: one block of ``BLOCK`` threads accumulates into shared-memory tiles (``tile_scatter_add``), then adds them to
-the global counts once. Warp's CPU backend runs one lane per block and one thread per launch, so there the pass is a
-row kernel with plain increments (threads never run concurrently on the CPU backend).
+CUDA (``_begin_tiled``, then :func:`pass_words`): two launches, designed for the copy bandwidth.
+
+* ``_begin_tiled`` (one block per map) computes lambda and the table, and from the table the two things the pixel
+  pass reads from shared memory, packed 4 maps to a uint32 word (byte i: map 4 q + i, word v of group q):
+  ``tab`` (the tables) and ``thr`` (green thresholds, below). It also classifies each table as non-decreasing,
+  non-increasing or neither (``flags``).
+* :func:`pass_words`: a persistent grid (one block of ``BLOCK_DIM`` threads per SM by default) walks the frame as
+  uint32 words, a grid-stride loop whose next frame word is loaded before the current one is processed. Per word:
+  prev, the ring slot and N (4 uint16 as one uint64) are read and written 4 lanes at a time (``__vabsdiffu4``,
+  ``__vadd2``/``__vsub2``: exact modular uint16 lanes, as the scalar code); the view of N is 4 bytes (``__vminu2``
+  and one byte permute for "saturate"); both histograms count with one shared-memory atomic per byte on ``R``
+  replica columns (:func:`relvis_warp.kernels.histogram.accumulator`, no block barrier per value); each map image
+  gets one 32-bit store per word: one shared load of ``tab`` per byte serves 4 maps, a 4 x 4 byte transpose gives
+  the 4 output words.
+* Green counts without table lookups of the other channels: every Eq. 56 table is monotone in v (non-decreasing
+  for lambda <= 255, non-increasing above: the first frame's lambda = 128 / delta is not range-checked), so for a
+  non-decreasing table the green value lut[G] is strictly the largest iff max(B, R) < ps[G], ps[G] the first index
+  of G's plateau (lut[ps[G]] = lut[G]); for a non-increasing one iff min(B, R) > pe[G] (the last index of the
+  plateau), i.e. 255 - min(B, R) < 255 - pe[G]. ``thr`` holds ps or 255 - pe, so a pixel costs one shared load and
+  one byte-wise compare (``__vcmpltu4``) per 4 maps; a table that is neither (none is, but it is checked) takes
+  the three lookups. Counts are 16-bit lanes of 8 registers (a thread sees < 65536 pixels: ``MAX_ITERS``).
+* The end of the block: replicas summed into global int64 counters (one atomic per non-empty bin), green sums
+  (warp reductions into shared memory, one global atomic per map); then a ticket: the last block to finish
+  (``__threadfence`` before the ticket) reads the counters back with atomic exchanges (leaving them zero for the
+  next frame: no memset launch), writes ``hist``, ``hist_N``, ``green``, the map histograms (the image histogram
+  scattered through the tables in shared memory) and the window/sample bookkeeping.
+
+The same kernels run on Warp's CPU backend (one lane per block, or real lanes with ``wp.config.enable_cpu_blocks``),
+where every CUDA intrinsic has a portable form: that is how the tests check the CUDA arithmetic without a GPU.
 """
+
+from functools import cache
 
 import warp as wp
 
-from .sensor_map import intensity, map_value
+from .histogram import MODE_DIRECT, accumulator
+from .sensor_map import (
+    block_sync,
+    byte_perm,
+    intensity,
+    load_row_word,
+    load_word,
+    lookup4,
+    map_value,
+    store_row_word,
+    store_word,
+    tab_get,
+    transpose4,
+    vcmpgtu4,
+    vcmpltu4,
+)
 from .superimpose import KERNELS as _SI
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
 
-BLOCK = 256
 MAX_MAPS = 16
 MAX_BINS = 4 * 256  # C <= 4 channels x 256 values
 
 vec16i = wp.types.vector(MAX_MAPS, wp.int32)
+vec8u = wp.types.vector(8, wp.uint32)
 
 # pass_state: [0] frames seen, [1] ring slot, [2] window full, [3] have previous samples
 PASS_STATE = 4
 
+#: threads per block of the CUDA pass, and blocks per SM (the grid is persistent: sm_count * BLOCKS_PER_SM blocks)
+BLOCK_DIM = 1024
+BLOCKS_PER_SM = 1
+#: threads per block of ``_begin_tiled`` (one block per map, one thread per table entry)
+BEGIN_BLOCK = 256
+#: most words one thread of the pass may take: its 16-bit green counters see at most 2 pixels a word (and the
+#: tail thread 2 more)
+MAX_ITERS = 32000
+#: the packed tables: 4 groups of 4 maps x 256 words
+TAB_WORDS = 1024
+#: shared slots of the pass: per-map green sums, then the block's ticket
+SLOTS = MAX_MAPS + 4
+TICKET_SLOT = MAX_MAPS
+#: kinds of a table (``flags``): bytes of flags[q] mark non-increasing maps of group q, of flags[4 + q] neither
+FLAG_WORDS = 8
+
+
+def shared_bytes(C: int, R: int) -> int:
+    """Dynamic shared memory of :func:`pass_words` (two histograms, two tables, the kinds, the slots)."""
+    return 2 * C * 256 * R * 4 + 2 * TAB_WORDS * 4 + FLAG_WORDS * 4 + SLOTS * 4
+
+
+def replicas(C: int, max_shared: int = 227 * 1024, block_dim: int = BLOCK_DIM) -> int:
+    """Replica columns of the pass's two shared histograms: 32 (one per lane of a warp, so two lanes of a warp
+    never count into one address: no bank conflicts either) when they fit a block's shared memory (227 KiB on
+    H100 / H200: C <= 3), else the most that fit (16 for C = 4 there)."""
+    R = 32
+    while R > 1 and shared_bytes(C, R) + 4 * block_dim + 1024 > max_shared:
+        R //= 2
+    return R
+
+
+# -- byte-lane arithmetic on uint32 words (CUDA SIMD intrinsics; a portable form for the CPU backend) -----------
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __vabsdiffu4(a, b);
+#else
+wp::uint32 r = 0;
+for (int j = 0; j < 32; j += 8) {
+    const wp::uint32 x = (a >> j) & 0xFFu, y = (b >> j) & 0xFFu;
+    r |= (x > y ? x - y : y - x) << j;
+}
+return r;
+#endif
+""")
+def vabsdiffu4(a: wp.uint32, b: wp.uint32) -> wp.uint32:
+    """|a - b| per byte (Eq. 48's max - min)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __vadd2(a, b);
+#else
+return ((a + b) & 0xFFFFu) | (((a >> 16) + (b >> 16)) << 16);
+#endif
+""")
+def vadd2(a: wp.uint32, b: wp.uint32) -> wp.uint32:
+    """Per uint16 lane, modulo 2^16 (what uint16 arithmetic does)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __vsub2(a, b);
+#else
+return ((a - b) & 0xFFFFu) | (((a >> 16) - (b >> 16)) << 16);
+#endif
+""")
+def vsub2(a: wp.uint32, b: wp.uint32) -> wp.uint32:
+    """Per uint16 lane, modulo 2^16."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __vminu2(a, b);
+#else
+const wp::uint32 lo = (a & 0xFFFFu) < (b & 0xFFFFu) ? (a & 0xFFFFu) : (b & 0xFFFFu);
+const wp::uint32 hi = (a >> 16) < (b >> 16) ? (a >> 16) : (b >> 16);
+return lo | (hi << 16);
+#endif
+""")
+def vminu2(a: wp.uint32, b: wp.uint32) -> wp.uint32:
+    """Per uint16 lane."""
+    ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint64*>(a.data)[i];")
+def load_u64_16(a: wp.array(dtype=wp.uint16), i: int) -> wp.uint64: ...
+
+
+@wp.func_native("reinterpret_cast<wp::uint64*>(a.data)[i] = v;")
+def store_u64_16(a: wp.array(dtype=wp.uint16), i: int, v: wp.uint64): ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint64*>(a.data)[i];")
+def load_u64_32(a: wp.array(dtype=wp.uint32), i: int) -> wp.uint64: ...
+
+
+@wp.func_native("reinterpret_cast<wp::uint64*>(a.data)[i] = v;")
+def store_u64_32(a: wp.array(dtype=wp.uint32), i: int, v: wp.uint64): ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+__threadfence();
+#endif
+""")
+def fence():
+    """Device-scope memory fence (the CPU backend runs blocks one after another: nothing to order)."""
+    ...
+
+
+@wp.func_native("return t.data(wp::tile_coord(i));")
+def slot_get(t: wp.tile[wp.int32, SLOTS], i: int) -> int: ...
+
+
+@wp.func_native("t.data(wp::tile_coord(i)) = v;")
+def slot_set(t: wp.tile[wp.int32, SLOTS], i: int, v: int): ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+#if __CUDA_ARCH__ >= 800
+const unsigned s = __reduce_add_sync(0xffffffffu, (unsigned)v);
+#else
+unsigned s = (unsigned)v;
+for (int o = 16; o > 0; o >>= 1) s += __shfl_down_sync(0xffffffffu, s, o);
+#endif
+if ((threadIdx.x & 31) == 0 && s != 0) atomicAdd(&t.data(wp::tile_coord(i)), (int)s);
+#else
+t.data(wp::tile_coord(i)) += v;
+#endif
+""")
+def slot_add_warp(t: wp.tile[wp.int32, SLOTS], i: int, v: int):
+    """Add v of every lane to slot i: one warp reduction, one shared atomic per warp. Every lane of the warp must
+    call it (the CPU backend's lanes never run concurrently: a plain add)."""
+    ...
+
+
+@wp.func_native("return t.data(wp::tile_coord(i));")
+def kind_get(t: wp.tile[wp.uint32, FLAG_WORDS], i: int) -> wp.uint32: ...
+
+
+@wp.func
+def mean16(s: wp.uint32, half: wp.uint32, magic: wp.uint64) -> wp.uint32:
+    """The "mean" view byte of a uint16 N: (s + d/2) // d as a multiply by ceil(2^32 / d) (exact: n d < 2^32 for
+    n < 2^17, d <= 257), truncated to 8 bits as ``display_value``'s uint8 conversion."""
+    return wp.uint32((wp.uint64(s + half) * magic) >> wp.uint64(32)) & wp.uint32(0xFF)
+
+
+@wp.func
+def mean32(s: wp.uint32, half: wp.uint32, denom: wp.uint32) -> wp.uint32:
+    return wp.uint32((wp.uint64(s) + wp.uint64(half)) / wp.uint64(denom)) & wp.uint32(0xFF)
+
+
+@wp.func
+def green_px(px: wp.uint32, g: int, ng: int, tab: wp.tile[wp.uint32, TAB_WORDS], thr: wp.tile[wp.uint32, TAB_WORDS],
+             kinds: wp.tile[wp.uint32, FLAG_WORDS], special: int, cnt: vec8u) -> vec8u:
+    """Count the pixel (channels 0..2 in bytes 0..2 of px) in every map where its green value is the strict maximum.
+
+    Map 4 q + i has its count in the 16-bit lane i // 2 of cnt[2 q + i % 2]."""
+    c0 = int(px & wp.uint32(0xFF))
+    c1 = int((px >> wp.uint32(8)) & wp.uint32(0xFF))
+    c2 = int((px >> wp.uint32(16)) & wp.uint32(0xFF))
+    gv = c1
+    o1 = c0
+    o2 = c2
+    if g == 0:
+        gv = c0
+        o1 = c1
+    elif g == 2:
+        gv = c2
+        o2 = c1
+    kn = wp.uint32(wp.max(o1, o2)) * wp.uint32(0x01010101)
+    kf = wp.uint32(0)
+    if special != 0:
+        kf = wp.uint32(255 - wp.min(o1, o2)) * wp.uint32(0x01010101)
+    out = cnt
+    for q in range(4):
+        if q < ng:
+            # non-decreasing table: max(B, R) < ps[G]; non-increasing: 255 - min(B, R) < 255 - pe[G]
+            win = wp.uint32(0)
+            if special == 0:
+                win = vcmpltu4(kn, tab_get(thr, q * 256 + gv))
+            else:
+                # some table is not non-decreasing (lambda > 255, or neither kind): the general form
+                flip = kind_get(kinds, q)
+                gen = kind_get(kinds, 4 + q)
+                win = vcmpltu4((kn & ~flip) | (kf & flip), tab_get(thr, q * 256 + gv))
+                if gen != wp.uint32(0):
+                    tg = tab_get(tab, q * 256 + gv)
+                    wg = vcmpgtu4(tg, tab_get(tab, q * 256 + o1)) & vcmpgtu4(tg, tab_get(tab, q * 256 + o2))
+                    win = (win & ~gen) | (wg & gen)
+            w1 = win & wp.uint32(0x01010101)
+            out[2 * q] = out[2 * q] + (w1 & wp.uint32(0x00010001))
+            out[2 * q + 1] = out[2 * q + 1] + ((w1 >> wp.uint32(8)) & wp.uint32(0x00010001))
+    return out
+
+
+# -- CPU: begin, rows, end --------------------------------------------------------------------------------------
 
 @wp.kernel(enable_backward=False)
 def _begin(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64), prev_lam: wp.array(dtype=wp.float64),
@@ -53,6 +299,18 @@ def _begin(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64)
         hist32[i] = 0
         histn32[i] = 0
         i += lut.shape[0] * 256
+
+
+@wp.func
+def _advance(state: wp.array(dtype=wp.int32), diffs: int):
+    """After a frame: count it, and the next frame's ring slot and whether it evicts one (diffs = k - 1)."""
+    seen = state[0] + 1
+    state[0] = seen
+    state[3] = 1
+    d = seen - 1
+    if diffs > 0:
+        state[1] = d % diffs
+        state[2] = int(d >= diffs)
 
 
 @wp.kernel(enable_backward=False)
@@ -77,13 +335,7 @@ def _end(hist32: wp.array(dtype=wp.int32), histn32: wp.array(dtype=wp.int32), gr
         if wp.isfinite(lam[m]):
             prev_lam[m] = lam[m]
     if m == 0 and c == 0:
-        seen = state[0] + 1
-        state[0] = seen
-        state[3] = 1
-        d = seen - 1
-        if diffs > 0:
-            state[1] = d % diffs
-            state[2] = int(d >= diffs)
+        _advance(state, diffs)
 
 
 def _build(A):
@@ -95,7 +347,7 @@ def _build(A):
     def pixel(frame: wp.array(dtype=wp.uint8), p: int, C: int, first: int, slot: int, full: int,
               prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
               lut: wp.array2d(dtype=wp.uint8), maps: wp.array2d(dtype=wp.uint8), write_maps: int, mode: int,
-              denom: A, c: int) -> wp.vec2i:
+              denom: A, write_view: int, view: wp.array(dtype=wp.uint8), c: int) -> wp.vec2i:
         """One byte (pixel p, channel c): returns (histogram bin of the byte, bin of the N_k view)."""
         b = p * C + c
         v = frame[b]
@@ -103,7 +355,10 @@ def _build(A):
         if write_maps != 0:
             for m in range(maps.shape[0]):
                 maps[m, b] = lut[m, int(v)]
-        return wp.vec2i(c * 256 + int(v), c * 256 + int(display_value(s, mode, denom)))
+        dv = display_value(s, mode, denom)
+        if write_view != 0:
+            view[b] = dv
+        return wp.vec2i(c * 256 + int(v), c * 256 + int(dv))
 
     @wp.func
     def green_flags(frame: wp.array(dtype=wp.uint8), p: int, C: int, g: int, lut: wp.array2d(dtype=wp.uint8),
@@ -121,46 +376,12 @@ def _build(A):
                 out[m] = out[m] + win
         return out
 
-    @wp.kernel(enable_backward=False, name=f"_pass_tiled_{sfx}")
-    def _pass_tiled(frame: wp.array(dtype=wp.uint8), npix: int, C: int, g: int, state: wp.array(dtype=wp.int32),
-                    prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
-                    lut: wp.array2d(dtype=wp.uint8), maps: wp.array2d(dtype=wp.uint8), write_maps: int, mode: int,
-                    denom: A, hist32: wp.array(dtype=wp.int32), histn32: wp.array(dtype=wp.int32),
-                    green32: wp.array(dtype=wp.int32), nblk: int, iters: int, bd: int):
-        # bd is the launch's block_dim (BLOCK on CUDA; 1 where a test runs this kernel on the CPU's single lane)
-        blk, lane = wp.tid()
-        th = wp.tile_zeros(shape=MAX_BINS, dtype=wp.int32, storage="shared")
-        tn = wp.tile_zeros(shape=MAX_BINS, dtype=wp.int32, storage="shared")
-        first = int(state[0] == 0)
-        slot = state[1]
-        full = state[2]
-        cnt = vec16i()
-        for it in range(iters):
-            p = (it * nblk + blk) * bd + lane
-            has = p < npix
-            for c in range(4):
-                # every lane reaches every scatter (they are block-wide): out-of-range lanes add nothing
-                hv = has and c < C
-                bins = wp.vec2i(0, 0)
-                if hv:
-                    bins = pixel(frame, p, C, first, slot, full, prev, ring, acc, lut, maps, write_maps, mode, denom,
-                                 c)
-                wp.tile_scatter_add(th, bins[0], 1, hv)
-                wp.tile_scatter_add(tn, bins[1], 1, hv)
-            if has:
-                cnt = green_flags(frame, p, C, g, lut, cnt)
-        wp.tile_atomic_add(hist32, th)
-        wp.tile_atomic_add(histn32, tn)
-        for m in range(lut.shape[0]):
-            s = wp.tile_sum(wp.tile(cnt[m]))
-            wp.tile_atomic_add(green32, s, offset=m)
-
     @wp.kernel(enable_backward=False, name=f"_pass_rows_{sfx}")
     def _pass_rows(frame: wp.array(dtype=wp.uint8), npix: int, C: int, g: int, state: wp.array(dtype=wp.int32),
                    prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
                    lut: wp.array2d(dtype=wp.uint8), maps: wp.array2d(dtype=wp.uint8), write_maps: int, mode: int,
-                   denom: A, hist32: wp.array(dtype=wp.int32), histn32: wp.array(dtype=wp.int32),
-                   green32: wp.array(dtype=wp.int32), row: int):
+                   denom: A, write_view: int, view: wp.array(dtype=wp.uint8), hist32: wp.array(dtype=wp.int32),
+                   histn32: wp.array(dtype=wp.int32), green32: wp.array(dtype=wp.int32), row: int):
         t = wp.tid()
         first = int(state[0] == 0)
         slot = state[1]
@@ -169,7 +390,8 @@ def _build(A):
         p0 = t * row
         for p in range(p0, wp.min(p0 + row, npix)):
             for c in range(C):
-                bins = pixel(frame, p, C, first, slot, full, prev, ring, acc, lut, maps, write_maps, mode, denom, c)
+                bins = pixel(frame, p, C, first, slot, full, prev, ring, acc, lut, maps, write_maps, mode, denom,
+                             write_view, view, c)
                 # the CPU backend runs threads one after another: plain increments are exact
                 hist32[bins[0]] = hist32[bins[0]] + 1
                 histn32[bins[1]] = histn32[bins[1]] + 1
@@ -177,7 +399,380 @@ def _build(A):
         for m in range(lut.shape[0]):
             green32[m] = green32[m] + cnt[m]
 
-    return _pass_tiled, _pass_rows
+    return _pass_rows
 
 
-KERNELS = {A: dict(zip(("tiled", "rows"), _build(A), strict=True)) for A in _SI}
+KERNELS = {A: {"rows": _build(A)} for A in _SI}
+
+
+# -- CUDA: begin (tables, thresholds, kinds) and the word pass --------------------------------------------------
+
+@wp.func_native("return t.data(wp::tile_coord(i));")
+def lut_get(t: wp.tile[wp.int32, 256], i: int) -> int: ...
+
+
+@wp.func_native("t.data(wp::tile_coord(i)) = v;")
+def lut_set(t: wp.tile[wp.int32, 256], i: int, v: int): ...
+
+
+@wp.func_native("wp::tile_atomic_add_value(&t.data(wp::tile_coord(i)), 1);")
+def count_inc(t: wp.tile[wp.int32, 2], i: int): ...
+
+
+@wp.func_native("return t.data(wp::tile_coord(i));")
+def count_get(t: wp.tile[wp.int32, 2], i: int) -> int: ...
+
+
+@wp.kernel(enable_backward=False)
+def _begin_tiled(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64),
+                 prev_lam: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32), scale: wp.float64,
+                 eps: wp.float64, zero_policy: int, range_policy: int, lam: wp.array(dtype=wp.float64),
+                 lut: wp.array2d(dtype=wp.uint8), tab8: wp.array(dtype=wp.uint8), thr8: wp.array(dtype=wp.uint8),
+                 flags8: wp.array(dtype=wp.uint8)):
+    """One block per map m: lambda, the table, and the packed bytes of map m in ``tab`` and ``thr`` (byte m % 4 of
+    word m // 4 * 256 + v) and in ``flags`` (see the module doc)."""
+    m, lane = wp.tid()
+    bd = wp.block_dim()
+    lm = scale
+    if state[3] != 0:
+        lm = intensity(prev_s[m], cur_s[m], scale, eps, prev_lam[m], zero_policy, range_policy)
+    row = wp.tile_zeros(shape=256, dtype=wp.int32, storage="shared")
+    turns = wp.tile_zeros(shape=2, dtype=wp.int32, storage="shared")
+    q = m // 4
+    i = m % 4
+    for v in range(lane, 256, bd):
+        val = map_value(v, lm)
+        lut[m, v] = val
+        tab8[(q * 256 + v) * 4 + i] = val
+        lut_set(row, v, int(val))
+    if lane == 0:
+        lam[m] = lm
+    block_sync()
+    for v in range(lane, 255, bd):
+        a = lut_get(row, v)
+        b = lut_get(row, v + 1)
+        if a > b:
+            count_inc(turns, 0)
+        if a < b:
+            count_inc(turns, 1)
+    block_sync()
+    kind = int(2)
+    if count_get(turns, 0) == 0:
+        kind = 0  # non-decreasing (a constant table too)
+    elif count_get(turns, 1) == 0:
+        kind = 1  # non-increasing
+    for v in range(lane, 256, bd):
+        x = lut_get(row, v)
+        t = int(0)
+        if kind == 0:
+            # ps[v]: the first index whose value is >= x (= x), in [0, v]
+            lo = int(0)
+            hi = int(v)
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if lut_get(row, mid) < x:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            t = lo
+        elif kind == 1:
+            # pe[v] + 1: the first index >= v whose value is < x
+            lo = int(v)
+            hi = int(256)
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if lut_get(row, mid) < x:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            t = 255 - (lo - 1)
+        thr8[(q * 256 + v) * 4 + i] = wp.uint8(t)
+    if lane == 0:
+        fl = wp.uint8(0)
+        fg = wp.uint8(0)
+        if kind == 1:
+            fl = wp.uint8(255)
+        if kind == 2:
+            fg = wp.uint8(255)
+        flags8[q * 4 + i] = fl
+        flags8[(4 + q) * 4 + i] = fg
+
+
+@cache
+def pass_words(A, C: int, R: int, block_dim: int = BLOCK_DIM, min_blocks: int = BLOCKS_PER_SM):
+    """The CUDA pass for accumulator dtype ``A``, ``C`` channels, ``R`` histogram replicas (built once, cached).
+
+    Launch: ``wp.launch_tiled(k, dim=[nblk], block_dim=block_dim)`` (any smaller block_dim works too, 1 on the
+    CPU); see ``FramePass._pass_inputs`` for the arguments. ``(block_dim, min_blocks)`` are the CUDA launch bounds
+    (at most 64 registers a thread for 1024 threads an SM).
+    """
+    NB = C * 256
+    hist = accumulator(C, 256, R)
+    add_word, add_value = hist.add_word, hist.add_value
+    U16 = A == wp.uint16
+    window_update = _SI[A]["window_update"]
+
+    @wp.func_native("t.data(wp::tile_coord(i, j)) = 0;")
+    def bins_clear(t: wp.tile[wp.int32, NB, R], i: int, j: int): ...
+
+    @wp.func_native("t.data(wp::tile_coord(i, j)) = v;")
+    def bins_set(t: wp.tile[wp.int32, NB, R], i: int, j: int, v: int): ...
+
+    @wp.func_native("wp::tile_atomic_add_value(&t.data(wp::tile_coord(i, j)), v);")
+    def bins_add(t: wp.tile[wp.int32, NB, R], i: int, j: int, v: int): ...
+
+    @wp.func_native("return t.data(wp::tile_coord(i, j));")
+    def bins_get(t: wp.tile[wp.int32, NB, R], i: int, j: int) -> int: ...
+
+    @wp.func
+    def window_word(x: wp.uint32, w: int, first: int, slot: int, full: int, prev: wp.array(dtype=wp.uint8),
+                    ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A)) -> wp.vec4ui:
+        """``window_update`` for the 4 bytes of frame word w; returns the new N: uint16 as two words of two lanes
+        (elements 4w, 4w+1 | 4w+2, 4w+3), uint32 as four."""
+        pw = load_word(prev, w)
+        if wp.static(U16):
+            a = wp.uint64(0)
+            if first == 0:
+                a = load_u64_16(acc, w)
+            store_word(prev, w, x)
+            if first != 0:
+                store_u64_16(acc, w, wp.uint64(0))
+                return wp.vec4ui(wp.uint32(0))
+            lo = wp.uint32(a & wp.uint64(0xFFFFFFFF))
+            hi = wp.uint32(a >> wp.uint64(32))
+            if ring.shape[0] > 0:
+                d = vabsdiffu4(pw, x)
+                if full != 0:
+                    old = load_row_word(ring, slot, w)
+                    lo = vsub2(lo, byte_perm(old, wp.uint32(0), wp.uint32(0x4140)))
+                    hi = vsub2(hi, byte_perm(old, wp.uint32(0), wp.uint32(0x4342)))
+                store_row_word(ring, slot, w, d)
+                lo = vadd2(lo, byte_perm(d, wp.uint32(0), wp.uint32(0x4140)))
+                hi = vadd2(hi, byte_perm(d, wp.uint32(0), wp.uint32(0x4342)))
+                store_u64_16(acc, w, (wp.uint64(hi) << wp.uint64(32)) | wp.uint64(lo))
+            return wp.vec4ui(lo, hi, wp.uint32(0), wp.uint32(0))
+        else:
+            a0 = wp.uint64(0)
+            a1 = wp.uint64(0)
+            if first == 0:
+                a0 = load_u64_32(acc, 2 * w)
+                a1 = load_u64_32(acc, 2 * w + 1)
+            store_word(prev, w, x)
+            if first != 0:
+                store_u64_32(acc, 2 * w, wp.uint64(0))
+                store_u64_32(acc, 2 * w + 1, wp.uint64(0))
+                return wp.vec4ui(wp.uint32(0))
+            s = wp.vec4ui(wp.uint32(a0 & wp.uint64(0xFFFFFFFF)), wp.uint32(a0 >> wp.uint64(32)),
+                          wp.uint32(a1 & wp.uint64(0xFFFFFFFF)), wp.uint32(a1 >> wp.uint64(32)))
+            if ring.shape[0] > 0:
+                d = vabsdiffu4(pw, x)
+                old = wp.uint32(0)
+                if full != 0:
+                    old = load_row_word(ring, slot, w)
+                store_row_word(ring, slot, w, d)
+                for j in range(4):
+                    sh = wp.uint32(8 * j)
+                    s[j] = s[j] - ((old >> sh) & wp.uint32(0xFF)) + ((d >> sh) & wp.uint32(0xFF))
+                store_u64_32(acc, 2 * w, (wp.uint64(s[1]) << wp.uint64(32)) | wp.uint64(s[0]))
+                store_u64_32(acc, 2 * w + 1, (wp.uint64(s[3]) << wp.uint64(32)) | wp.uint64(s[2]))
+            return s
+
+    @wp.func
+    def view_word(sv: wp.vec4ui, mode: int, half: wp.uint32, denom: wp.uint32, magic: wp.uint64) -> wp.uint32:
+        """The 4 view bytes of ``display_value`` as one word."""
+        if wp.static(U16):
+            if mode == 0:
+                sat = wp.uint32(0x00FF00FF)
+                return byte_perm(vminu2(sv[0], sat), vminu2(sv[1], sat), wp.uint32(0x6420))
+            m16 = wp.uint32(0xFFFF)
+            return (mean16(sv[0] & m16, half, magic) | (mean16(sv[0] >> wp.uint32(16), half, magic) << wp.uint32(8))
+                    | (mean16(sv[1] & m16, half, magic) << wp.uint32(16))
+                    | (mean16(sv[1] >> wp.uint32(16), half, magic) << wp.uint32(24)))
+        else:
+            out = wp.uint32(0)
+            for j in range(4):
+                b = wp.uint32(0)
+                if mode == 0:
+                    b = wp.min(sv[j], wp.uint32(255))
+                else:
+                    b = mean32(sv[j], half, denom)
+                out = out | (b << wp.uint32(8 * j))
+            return out
+
+    @wp.func
+    def view_byte(s: A, mode: int, half: wp.uint32, denom: wp.uint32, magic: wp.uint64) -> wp.uint32:
+        """One view byte, as a lane of :func:`view_word`."""
+        if mode == 0:
+            return wp.min(wp.uint32(s), wp.uint32(255))
+        if wp.static(U16):
+            return mean16(wp.uint32(s), half, magic)
+        return mean32(wp.uint32(s), half, denom)
+
+    @wp.func
+    def map_byte(tab: wp.tile[wp.uint32, TAB_WORDS], m: int, v: int) -> int:
+        return int((tab_get(tab, (m // 4) * 256 + v) >> wp.uint32(8 * (m % 4))) & wp.uint32(0xFF))
+
+    @wp.kernel(enable_backward=False, module="unique",
+               name=f"_pass_words_{A.__name__}_c{C}_r{R}_b{block_dim}x{min_blocks}",
+               launch_bounds=(block_dim, min_blocks), grid_stride=False)
+    def kernel(frame: wp.array(dtype=wp.uint8), n: int, nw: int, npix: int, g: int, state: wp.array(dtype=wp.int32),
+               prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
+               tab_g: wp.array(dtype=wp.uint32), thr_g: wp.array(dtype=wp.uint32), flags: wp.array(dtype=wp.uint32),
+               nmaps: int, write_maps: int, maps: wp.array2d(dtype=wp.uint8), write_view: int,
+               view: wp.array(dtype=wp.uint8), mode: int, denom: A, magic: wp.uint64,
+               hist64: wp.array(dtype=wp.int64), histn64: wp.array(dtype=wp.int64), green64: wp.array(dtype=wp.int64),
+               ticket: wp.array(dtype=wp.int32), nblk: int, hist_out: wp.array(dtype=wp.int64),
+               histn_out: wp.array(dtype=wp.int64), maphist_out: wp.array(dtype=wp.int64),
+               green_out: wp.array(dtype=wp.int64), lam: wp.array(dtype=wp.float64),
+               cur_s: wp.array(dtype=wp.float64), prev_s: wp.array(dtype=wp.float64),
+               prev_lam: wp.array(dtype=wp.float64), diffs: int, nomask: wp.array2d(dtype=wp.uint8)):
+        blk, lane = wp.tid()
+        bd = wp.block_dim()
+        first = int(state[0] == 0)
+        slot = state[1]
+        full = state[2]
+        ng = (nmaps + 3) // 4
+        half = wp.uint32(denom / A(2))
+        den = wp.uint32(denom)
+        stride = nblk * bd
+        w = blk * bd + lane
+        # the lane's first word is requested before the shared memory is set up
+        x = wp.uint32(0)
+        if w < nw:
+            x = load_word(frame, w)
+        tab = wp.tile_load(tab_g, shape=TAB_WORDS, storage="shared")
+        thr = wp.tile_load(thr_g, shape=TAB_WORDS, storage="shared")
+        th = wp.tile_zeros(shape=(NB, R), dtype=wp.int32, storage="shared")
+        tn = wp.tile_zeros(shape=(NB, R), dtype=wp.int32, storage="shared")
+        slots = wp.tile_zeros(shape=SLOTS, dtype=wp.int32, storage="shared")
+        kinds = wp.tile_load(flags, shape=FLAG_WORDS, storage="shared")
+        special = int(flags[0] | flags[1] | flags[2] | flags[3] | flags[4] | flags[5] | flags[6] | flags[7] != 0)
+        r = lane % R
+        lo = wp.int64(0)
+        span = wp.int64(256)
+        cnt = vec8u()
+        block_sync()
+        while w < nw:
+            wn = w + stride
+            xf = wp.uint32(0)
+            if wn < nw:
+                xf = load_word(frame, wn)
+            vv = view_word(window_word(x, w, first, slot, full, prev, ring, acc), mode, half, den, magic)
+            if write_view != 0:
+                store_word(view, w, vv)
+            add_word(th, x, w, r, 0, nomask, 0, lo, span, MODE_DIRECT, 0)
+            add_word(tn, vv, w, r, 0, nomask, 0, lo, span, MODE_DIRECT, 0)
+            if write_maps != 0:
+                for q in range(4):
+                    if q < ng:
+                        t = lookup4(tab, q, x)
+                        for i in range(4):
+                            if 4 * q + i < nmaps:
+                                store_row_word(maps, 4 * q + i, w, transpose4(t[0], t[1], t[2], t[3], i))
+            if wp.static(C == 4):
+                if ng > 0:
+                    cnt = green_px(x, g, ng, tab, thr, kinds, special, cnt)
+            if wp.static(C == 3):
+                if ng > 0:
+                    # pixels starting in this word: at offset o (o = 0: also at 3); one ending beyond the last
+                    # whole word waits for the tail
+                    o = (3 - w % 3) % 3
+                    inner = w < nw - 1
+                    xn = wp.uint32(0)
+                    if o != 1 and inner:
+                        xn = load_word(frame, w + 1)
+                    if o <= 1 or inner:
+                        sel = wp.uint32(o | ((o + 1) << 4) | ((o + 2) << 8))
+                        cnt = green_px(byte_perm(x, xn, sel), g, ng, tab, thr, kinds, special, cnt)
+                    if o == 0 and inner:
+                        cnt = green_px(byte_perm(x, xn, wp.uint32(0x543)), g, ng, tab, thr, kinds, special, cnt)
+            x = xf
+            w = wn
+        # the n % 4 bytes after the last whole word and the pixels they end: the one thread whose walk stops at nw
+        if w == nw:
+            for e in range(4 * nw, n):
+                v = frame[e]
+                dv = view_byte(window_update(v, e, first, slot, full, prev, ring, acc), mode, half, den, magic)
+                if write_view != 0:
+                    view[e] = wp.uint8(dv)
+                add_value(th, wp.int64(v), e, r, 0, nomask, 0, lo, span, MODE_DIRECT, 0)
+                add_value(tn, wp.int64(dv), e, r, 0, nomask, 0, lo, span, MODE_DIRECT, 0)
+                if write_maps != 0:
+                    for m in range(nmaps):
+                        maps[m, e] = wp.uint8(map_byte(tab, m, int(v)))
+            if wp.static(C == 3):
+                if ng > 0:
+                    for p in range((4 * nw) // 3, npix):
+                        px = (wp.uint32(frame[3 * p]) | (wp.uint32(frame[3 * p + 1]) << wp.uint32(8))
+                              | (wp.uint32(frame[3 * p + 2]) << wp.uint32(16)))
+                        cnt = green_px(px, g, ng, tab, thr, kinds, special, cnt)
+        # the block's counts to the global counters: replicas summed (rotated: a warp reads 32 banks), empty bins
+        # skipped
+        block_sync()
+        for j in range(lane, NB, bd):
+            a = int(0)
+            b = int(0)
+            for k in range(R):
+                col = (k + j) % R
+                a += bins_get(th, j, col)
+                b += bins_get(tn, j, col)
+            if a != 0:
+                wp.atomic_add(hist64, j, wp.int64(a))
+            if b != 0:
+                wp.atomic_add(histn64, j, wp.int64(b))
+        if wp.static(C >= 3):
+            for q in range(4):
+                for i in range(4):
+                    if 4 * q + i < nmaps:
+                        gc = (cnt[2 * q + i % 2] >> wp.uint32(16 * (i // 2))) & wp.uint32(0xFFFF)
+                        slot_add_warp(slots, 4 * q + i, int(gc))
+            block_sync()
+            for m in range(lane, nmaps, bd):
+                s = slot_get(slots, m)
+                if s != 0:
+                    wp.atomic_add(green64, m, wp.int64(s))
+        # the last block to finish writes the frame's results
+        fence()
+        block_sync()
+        if lane == 0:
+            slot_set(slots, TICKET_SLOT, wp.atomic_add(ticket, 0, 1))
+        block_sync()
+        if slot_get(slots, TICKET_SLOT) == nblk - 1:
+            fence()
+            # atomic exchanges read what every block added (at L2) and leave zeros for the next frame
+            for j in range(lane, NB, bd):
+                h64 = wp.atomic_exch(hist64, j, wp.int64(0))
+                hist_out[j] = h64
+                histn_out[j] = wp.atomic_exch(histn64, j, wp.int64(0))
+                bins_set(th, j, 0, int(h64))  # the image histogram again, for the scatter below (th is flushed)
+            # map histograms, R maps a round: the image histogram scattered through the tables (map m of the round
+            # in column (i + row) % R, rotated as above)
+            m0 = int(0)
+            while m0 < nmaps:
+                mc = wp.min(R, nmaps - m0)
+                block_sync()
+                for e in range(lane, NB * R, bd):
+                    bins_clear(tn, e // R, e % R)
+                block_sync()
+                for j in range(lane, NB, bd):
+                    tot = bins_get(th, j, 0)  # this thread's own write above
+                    if tot != 0:
+                        base = (j // 256) * 256
+                        for i in range(mc):
+                            rw = base + map_byte(tab, m0 + i, j % 256)
+                            bins_add(tn, rw, (i + rw) % R, tot)
+                block_sync()
+                for j in range(lane, NB, bd):
+                    for i in range(mc):
+                        maphist_out[(m0 + i) * NB + j] = wp.int64(bins_get(tn, j, (i + j) % R))
+                m0 += R
+            for m in range(lane, nmaps, bd):
+                green_out[m] = wp.atomic_exch(green64, m, wp.int64(0))
+                prev_s[m] = cur_s[m]
+                if wp.isfinite(lam[m]):
+                    prev_lam[m] = lam[m]
+            if lane == 0:
+                _advance(state, diffs)
+                ticket[0] = 0
+
+    return kernel

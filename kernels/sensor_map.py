@@ -100,6 +100,159 @@ def _gather_maps(image: wp.array(dtype=wp.uint8), lut: wp.array2d(dtype=wp.uint8
             out[m, b] = lut[m, v]
 
 
+# -- uint8 data as uint32 words, and byte-lane arithmetic (the CUDA kernels; each has a portable CPU form) -----
+# Warp's array accessors read one element a load: these read and write 4 bytes (one coalesced 32-bit access per
+# lane), little-endian, so byte j of word w is element 4 w + j. Callers keep the base pointers and row strides
+# 4-aligned (FramePass pads its rows; sensor_map falls back to the byte kernel otherwise).
+
+@wp.func_native("return reinterpret_cast<const wp::uint32*>(a.data)[i];")
+def load_word(a: wp.array(dtype=wp.uint8), i: int) -> wp.uint32: ...
+
+
+@wp.func_native("reinterpret_cast<wp::uint32*>(a.data)[i] = v;")
+def store_word(a: wp.array(dtype=wp.uint8), i: int, v: wp.uint32): ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint32*>(a.data + row * a.strides[0])[i];")
+def load_row_word(a: wp.array2d(dtype=wp.uint8), row: int, i: int) -> wp.uint32: ...
+
+
+@wp.func_native("reinterpret_cast<wp::uint32*>(a.data + row * a.strides[0])[i] = v;")
+def store_row_word(a: wp.array2d(dtype=wp.uint8), row: int, i: int, v: wp.uint32): ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __byte_perm(x, y, s);
+#else
+const wp::uint64 xy = (wp::uint64(y) << 32) | x;
+wp::uint32 r = 0;
+for (int j = 0; j < 4; ++j) r |= wp::uint32((xy >> (8 * ((s >> (4 * j)) & 7u))) & 0xFFu) << (8 * j);
+return r;
+#endif
+""")
+def byte_perm(x: wp.uint32, y: wp.uint32, s: wp.uint32) -> wp.uint32:
+    """CUDA's __byte_perm: byte j of the result is byte (s >> 4 j) & 7 of the 8 bytes y:x (selector bit 3 unused)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __vcmpltu4(a, b);
+#else
+wp::uint32 r = 0;
+for (int j = 0; j < 32; j += 8) r |= (((a >> j) & 0xFFu) < ((b >> j) & 0xFFu) ? 0xFFu : 0u) << j;
+return r;
+#endif
+""")
+def vcmpltu4(a: wp.uint32, b: wp.uint32) -> wp.uint32:
+    """Per byte: 0xFF where a < b, else 0."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return __vcmpgtu4(a, b);
+#else
+wp::uint32 r = 0;
+for (int j = 0; j < 32; j += 8) r |= (((a >> j) & 0xFFu) > ((b >> j) & 0xFFu) ? 0xFFu : 0u) << j;
+return r;
+#endif
+""")
+def vcmpgtu4(a: wp.uint32, b: wp.uint32) -> wp.uint32:
+    """Per byte: 0xFF where a > b, else 0."""
+    ...
+
+
+@wp.func
+def transpose4(t0: wp.uint32, t1: wp.uint32, t2: wp.uint32, t3: wp.uint32, i: int) -> wp.uint32:
+    """Byte i of each of t0..t3, as the bytes 0..3 of one word (a 4 x 4 byte transpose, one output row)."""
+    lo = byte_perm(t0, t1, wp.uint32(0x5140))  # t0.0 t1.0 t0.1 t1.1
+    hi = byte_perm(t2, t3, wp.uint32(0x5140))
+    if i >= 2:
+        lo = byte_perm(t0, t1, wp.uint32(0x7362))  # t0.2 t1.2 t0.3 t1.3
+        hi = byte_perm(t2, t3, wp.uint32(0x7362))
+    if i % 2 == 0:
+        return byte_perm(lo, hi, wp.uint32(0x5410))
+    return byte_perm(lo, hi, wp.uint32(0x7632))
+
+
+@wp.func_native("return t.data(wp::tile_coord(i));")
+def tab_get(t: wp.tile[wp.uint32, 1024], i: int) -> wp.uint32: ...
+
+
+@wp.func_native("t.data(wp::tile_coord(i)) = v;")
+def tab_set(t: wp.tile[wp.uint32, 1024], i: int, v: wp.uint32): ...
+
+
+@wp.func_native("WP_TILE_SYNC();")
+def block_sync(): ...
+
+
+#: maps one gather launch writes (4 per packed table word, 4 words a table entry)
+GATHER_MAPS = 16
+#: threads per block of the gather and blocks per SM it is sized for (launch bounds: <= 40 registers, 6 blocks)
+GATHER_BLOCK = 256
+GATHER_BLOCKS_PER_SM = 6
+
+
+@wp.func
+def lookup4(tab: wp.tile[wp.uint32, 1024], q: int, x: wp.uint32) -> wp.vec4ui:
+    """The packed table words (4 maps each) of group q for the 4 bytes of x."""
+    o = q * 256
+    m8 = wp.uint32(0xFF)
+    return wp.vec4ui(tab_get(tab, o + int(x & m8)), tab_get(tab, o + int((x >> wp.uint32(8)) & m8)),
+                     tab_get(tab, o + int((x >> wp.uint32(16)) & m8)), tab_get(tab, o + int(x >> wp.uint32(24))))
+
+
+@wp.kernel(enable_backward=False, launch_bounds=(GATHER_BLOCK, GATHER_BLOCKS_PER_SM), grid_stride=False)
+def _gather_words(image: wp.array(dtype=wp.uint8), n: int, nw: int, lut: wp.array2d(dtype=wp.uint8), m0: int, mc: int,
+                  out: wp.array2d(dtype=wp.uint8), nblk: int):
+    """CUDA form of :func:`_gather_maps` for maps m0 .. m0 + mc - 1 (mc <= 16): a grid-stride loop over uint32 words.
+
+    The block packs the tables into shared memory first, 4 maps per word (byte i: map 4 q + i), so one shared load
+    serves 4 maps; a 4 x 4 byte transpose then gives each map's output word, written with one 32-bit store."""
+    blk, lane = wp.tid()
+    bd = wp.block_dim()
+    stride = nblk * bd
+    w = blk * bd + lane
+    # the first word is requested before the table is built: both latencies overlap
+    x = wp.uint32(0)
+    if w < nw:
+        x = load_word(image, w)
+    tab = wp.tile_zeros(shape=1024, dtype=wp.uint32, storage="shared")
+    for e in range(lane, 1024, bd):
+        q = e // 256
+        v = e % 256
+        word = wp.uint32(0)
+        for i in range(4):
+            if 4 * q + i < mc:
+                word = word | (wp.uint32(lut[m0 + 4 * q + i, v]) << wp.uint32(8 * i))
+        tab_set(tab, e, word)
+    block_sync()
+    ng = (mc + 3) // 4
+    while w < nw:
+        # the next word is requested before this one is stored: its latency hides behind the lookups
+        wn = w + stride
+        xn = wp.uint32(0)
+        if wn < nw:
+            xn = load_word(image, wn)
+        for q in range(4):
+            if q < ng:
+                t = lookup4(tab, q, x)
+                for i in range(4):
+                    if 4 * q + i < mc:
+                        store_row_word(out, m0 + 4 * q + i, w, transpose4(t[0], t[1], t[2], t[3], i))
+        x = xn
+        w = wn
+    # the bytes after the last whole word (n % 4 of them), one per thread
+    e = 4 * nw + blk * bd + lane
+    if e < n:
+        v = int(image[e])
+        for j in range(mc):
+            out[m0 + j, e] = lut[m0 + j, v]
+
+
 @wp.kernel(enable_backward=False)
 def _map_histograms(hist: wp.array2d(dtype=wp.int64), lut: wp.array2d(dtype=wp.uint8),
                     out: wp.array3d(dtype=wp.int64)):

@@ -97,8 +97,10 @@ def _build(A):
     def display_value(s: A, mode: int, denom: A) -> wp.uint8:
         if mode == 0:
             return wp.uint8(wp.min(s, A(255)))
-        # round half up: (s + d/2) / d in integers
-        return wp.uint8((s + denom / A(2)) / denom)
+        # round half up: (s + d/2) / d in integers, one width up (uint16: 65535 + 128 at k = 258 would wrap)
+        if wp.static(A == wp.uint16):
+            return wp.uint8((wp.uint32(s) + wp.uint32(denom / A(2))) / wp.uint32(denom))
+        return wp.uint8((wp.uint64(s) + wp.uint64(denom / A(2))) / wp.uint64(denom))
 
     @wp.kernel(enable_backward=False, name=f"_display_{sfx}")
     def _display(acc: wp.array(dtype=A), mode: int, denom: A, out: wp.array(dtype=wp.uint8), n: int, chunk: int):

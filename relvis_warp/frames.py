@@ -281,9 +281,26 @@ def sensor_map(image, lam, *, out=None, device=None):
     lut = sensor_lut(lam, device=img.device)
     m = lut.shape[0]
     out, ret = img.empty((m,) + img.shape, np.uint8, out)
-    row_launch(_sm._gather_maps, img.size, img.shape[1] * img.shape[2], [img.flat, lut, out.reshape((m, img.size))],
-               img.device)
+    _gather(img.flat, lut, out.reshape((m, img.size)), img.shape[1] * img.shape[2], img.device)
     return ret()
+
+
+def _gather(flat: wp.array, lut: wp.array, out2: wp.array, row: int, device) -> None:
+    """out2[j] = lut[j][flat] for every map j: the word kernel on CUDA (4-aligned data), else the byte kernel."""
+    dev = get_device(device)
+    n, m = flat.size, lut.shape[0]
+    if n == 0 or m == 0:
+        return
+    if dev.is_cpu or n % 4 or flat.ptr % 4 or out2.ptr % 4:
+        row_launch(_sm._gather_maps, n, row, [flat, lut, out2], dev)
+        return
+    nw = n // 4
+    bd = _sm.GATHER_BLOCK
+    # one wave of persistent blocks (a grid-stride loop), fewer for small images
+    nblk = max(1, min(dev.sm_count * _sm.GATHER_BLOCKS_PER_SM, (nw + bd - 1) // bd))
+    for m0 in range(0, m, _sm.GATHER_MAPS):
+        wp.launch_tiled(_sm._gather_words, dim=[nblk], block_dim=bd, device=dev,
+                        inputs=[flat, n, nw, lut, m0, min(_sm.GATHER_MAPS, m - m0), out2, nblk])
 
 
 def map_histograms(hist, lut, *, device=None):
@@ -333,9 +350,9 @@ def green_ratio(maps, order: str = "bgr", *, device=None):
 class FramePass:
     """One fused pass per frame: sliding-window N_k, sensor maps, histograms and green counts (issue 3, item 6).
 
-    ``__init__`` validates and allocates every buffer; :meth:`update` only launches (three fixed launches, no
-    host sync, no allocation; CUDA-graph capturable with device ``frame`` and ``samples``). Results stay on the
-    device until :meth:`results` reads them back.
+    ``__init__`` validates and allocates every buffer; :meth:`update` only launches (no host sync, no allocation;
+    CUDA-graph capturable with device ``frame`` and ``samples``: two kernels on CUDA, three on the CPU). Results
+    stay on the device until :meth:`results` reads them back.
 
     Per frame, with M map axes (e.g. accelerometer x, y, z, gyroscope x, y, z, ..., time):
 
@@ -343,23 +360,31 @@ class FramePass:
     - ``lam``: lambda per axis ``(M,)`` from the previous and current samples (Eq. 55, policies as
       :func:`sensor_intensity`; the first frame of a stream, which has no previous sample, gets ``scale``);
     - ``maps``: ``(M, H, W, C)`` uint8 map images (Eq. 56), written only when ``write_maps`` is true;
+    - ``view``: N_k's uint8 view ``(H, W, C)`` (exactly :func:`display` ``(N, k, display)``), only when
+      ``write_view`` is true;
     - ``hist``: the frame's ``(C, 256)`` int64 histogram; ``hist_N``: the histogram of N_k's uint8 view
       (``display`` mode); ``map_hist``: ``(M, C, 256)`` map histograms (through the tables, no pixel pass);
     - ``green``: ``(M,)`` int64 pixel counts whose green value is the strict maximum in each map (C >= 3).
+
+    Public read-only attributes: ``shape``, ``k``, ``n_maps``, ``write_maps``, ``write_view``, ``display_mode``,
+    ``device``, ``dtype`` (of N), ``n`` (bytes a frame), ``npix``, and the result arrays above (``lut``: the
+    ``(M, 256)`` tables of the frame). Every result array is allocated once: views of them stay valid.
 
     Args:
         shape: ``(H, W, C)``, C in {1, 3, 4}.
         k: superimposition window in frames (>= 1).
         n_maps: number of map axes M (0..16).
         write_maps: also write the map images (the histograms and green counts never need them).
+        write_view: also write N_k's uint8 view (the byte ``hist_N`` counts; no extra read).
         delta, zero, out_of_range, eps: Eq. 55 settings as in :func:`sensor_intensity`.
-        display: ``"saturate"`` or ``"mean"``: the uint8 view of N_k that ``hist_N`` counts.
+        display: ``"saturate"`` or ``"mean"``: the uint8 view of N_k that ``hist_N`` counts and ``view`` holds.
         order: channel names for the green test (``"bgr"``, ``"rgb"``, ``"bgra"``, ``"rgba"``; ignored for C = 1).
     """
 
-    def __init__(self, shape, k: int = 2, *, n_maps: int = 0, write_maps: bool = False, delta: float = 128.0,
-                 zero: str = "previous", out_of_range: str = "zero", eps: float = 1e-12, display: str = "saturate",
-                 order: str = "bgr", device=None, _tiled_on_cpu: bool = False):
+    def __init__(self, shape, k: int = 2, *, n_maps: int = 0, write_maps: bool = False, write_view: bool = False,
+                 delta: float = 128.0, zero: str = "previous", out_of_range: str = "zero", eps: float = 1e-12,
+                 display: str = "saturate", order: str = "bgr", device=None, _tiled_on_cpu: bool = False,
+                 _block_dim: int | None = None, _blocks_per_sm: int | None = None, _replicas: int | None = None):
         shape = tuple(int(s) for s in shape)
         if len(shape) != 3 or shape[2] not in (1, 3, 4) or min(shape) < 1:
             raise ValueError(f"shape: expected (H, W, C) with C in (1, 3, 4) and H, W >= 1, got {shape}")
@@ -369,7 +394,8 @@ class FramePass:
             raise ValueError(f"display: expected one of {DISPLAY_MODES}, got {display!r}")
         if order not in ("bgr", "rgb", "bgra", "rgba"):
             raise ValueError(f"order: expected 'bgr', 'rgb', 'bgra' or 'rgba', got {order!r}")
-        self.shape, self.k, self.n_maps, self.write_maps = shape, _check_k(k), int(n_maps), bool(write_maps)
+        self._shape, self._k, self._n_maps = shape, _check_k(k), int(n_maps)
+        self._write_maps, self._write_view = bool(write_maps), bool(write_view)
         self._scale = _scale(delta)
         self._zp = _policy(zero, ZERO_POLICIES, "zero")
         self._rp = _policy(out_of_range, RANGE_POLICIES, "out_of_range")
@@ -377,40 +403,96 @@ class FramePass:
         self._mode = DISPLAY_MODES.index(display)
         h, w, c = shape
         self._g = order.index("g") if c >= 3 else -1
-        self.device = get_device(device)
-        self.dtype = accumulator_dtype(self.k)
-        self._wdt = wp.dtype_from_numpy(self.dtype)
-        self._denom = self._wdt(max(self.k - 1, 1))
-        self.n = h * w * c
-        self.npix = h * w
-        d, m, mm = self.device, self.n_maps, max(self.n_maps, 1)
+        self._device = get_device(device)
+        self._dtype = accumulator_dtype(self._k)
+        self._wdt = wp.dtype_from_numpy(self._dtype)
+        self._denom = self._wdt(max(self._k - 1, 1))
+        self._n = h * w * c
+        self._npix = h * w
+        n, d, m, mm = self._n, self._device, self._n_maps, max(self._n_maps, 1)
+        # rows of the ring and the map images start 4-aligned (the CUDA pass reads and writes them as words)
+        self._stride = (n + 3) // 4 * 4
         self.state = wp.zeros(_fp.PASS_STATE, dtype=wp.int32, device=d)
-        self.prev = wp.zeros(self.n, dtype=wp.uint8, device=d)
-        self.ring = wp.zeros((self.k - 1, self.n), dtype=wp.uint8, device=d)
-        self.acc = wp.zeros(self.n, dtype=self._wdt, device=d)
-        self._frame = wp.empty(self.n, dtype=wp.uint8, device=d)
+        self.prev = wp.zeros(n, dtype=wp.uint8, device=d)
+        self._ring = wp.zeros((self._k - 1, self._stride), dtype=wp.uint8, device=d)
+        self.acc = wp.zeros(n, dtype=self._wdt, device=d)
+        self._frame = wp.empty(n, dtype=wp.uint8, device=d)
         self._cur_s = wp.zeros(mm, dtype=wp.float64, device=d)
         self._prev_s = wp.zeros(mm, dtype=wp.float64, device=d)
         self._prev_lam = wp.full(mm, np.nan, dtype=wp.float64, device=d)
         self.lam = wp.zeros(mm, dtype=wp.float64, device=d)
         self.lut = wp.zeros((m, 256), dtype=wp.uint8, device=d)
-        self._maps = wp.zeros((m if self.write_maps else 0, self.n), dtype=wp.uint8, device=d)
-        self._hist32 = wp.zeros(_fp.MAX_BINS, dtype=wp.int32, device=d)
-        self._histn32 = wp.zeros(_fp.MAX_BINS, dtype=wp.int32, device=d)
-        self._green32 = wp.zeros(mm, dtype=wp.int32, device=d)
+        self._maps = wp.zeros((m if self._write_maps else 0, self._stride), dtype=wp.uint8, device=d)
+        self._view = wp.zeros(n if self._write_view else 0, dtype=wp.uint8, device=d)
         self.hist = wp.zeros((c, 256), dtype=wp.int64, device=d)
         self.hist_N = wp.zeros((c, 256), dtype=wp.int64, device=d)
         self.map_hist = wp.zeros((m, c, 256), dtype=wp.int64, device=d)
         self.green = wp.zeros(mm, dtype=wp.int64, device=d)
-        # with no map axes the end kernel still runs once per channel, on a 1 x 256 table of its own
-        self._end_lut = self.lut if m else wp.zeros((1, 256), dtype=wp.uint8, device=d)
-        self._end_map_hist = self.map_hist if m else wp.zeros((1, c, 256), dtype=wp.int64, device=d)
-        self._kern = _fp.KERNELS[self._wdt]
-        self._tiled = not self.device.is_cpu or _tiled_on_cpu
-        self._bd = _fp.BLOCK if not self.device.is_cpu else 1
-        sms = getattr(self.device, "sm_count", 0) or 132
-        self._nblk = max(1, min(sms * 8 if not self.device.is_cpu else 8, (self.npix + self._bd - 1) // self._bd))
-        self._iters = (self.npix + self._nblk * self._bd - 1) // (self._nblk * self._bd)
+        self._tiled = not d.is_cpu or _tiled_on_cpu
+        if self._tiled:
+            self._setup_tiled(_block_dim, _blocks_per_sm, _replicas)
+        else:
+            self._hist32 = wp.zeros(_fp.MAX_BINS, dtype=wp.int32, device=d)
+            self._histn32 = wp.zeros(_fp.MAX_BINS, dtype=wp.int32, device=d)
+            self._green32 = wp.zeros(mm, dtype=wp.int32, device=d)
+            # with no map axes the end kernel still runs once per channel, on a 1 x 256 table of its own
+            self._end_lut = self.lut if m else wp.zeros((1, 256), dtype=wp.uint8, device=d)
+            self._end_map_hist = self.map_hist if m else wp.zeros((1, c, 256), dtype=wp.int64, device=d)
+            self._kern = _fp.KERNELS[self._wdt]["rows"]
+
+    def _setup_tiled(self, block_dim, blocks_per_sm, R):
+        d, c = self._device, self._shape[2]
+        nb = c * 256
+        # the packed tables (4 maps a word) and the kinds, written bytewise by _begin_tiled, read as words
+        self._tab = wp.zeros(_fp.TAB_WORDS, dtype=wp.uint32, device=d)
+        self._thr = wp.zeros(_fp.TAB_WORDS, dtype=wp.uint32, device=d)
+        self._flags = wp.zeros(_fp.FLAG_WORDS, dtype=wp.uint32, device=d)
+        self._tab8, self._thr8, self._flags8 = (wp.array(ptr=a.ptr, dtype=wp.uint8, shape=(4 * a.size,), device=d)
+                                                for a in (self._tab, self._thr, self._flags))
+        # counters the pass's last block reads back and zeroes (so zeros between frames)
+        self._hist64 = wp.zeros(nb, dtype=wp.int64, device=d)
+        self._histn64 = wp.zeros(nb, dtype=wp.int64, device=d)
+        self._green64 = wp.zeros(_fp.MAX_MAPS, dtype=wp.int64, device=d)
+        self._ticket = wp.zeros(1, dtype=wp.int32, device=d)
+        self._nomask = wp.zeros((1, 1), dtype=wp.uint8, device=d)
+        # the "mean" view as a multiply: ceil(2^32 / d) (uint16 N only; see kernels.frame_pass.mean16)
+        den = max(self._k - 1, 1)
+        self._magic = wp.uint64(-(-(1 << 32) // den))
+        cpu = d.is_cpu
+        bd = int(block_dim) if block_dim else (1 if cpu else _fp.BLOCK_DIM)
+        bps = int(blocks_per_sm) if blocks_per_sm else _fp.BLOCKS_PER_SM
+        R = int(R) if R else _fp.replicas(c, 227 * 1024 if cpu else d.max_shared_memory_per_block, bd)
+        self._bd = bd
+        # the CPU ignores launch bounds: it runs the default CUDA kernel with whatever block_dim a test asks for
+        self._pass = _fp.pass_words(self._wdt, c, R, *((_fp.BLOCK_DIM, _fp.BLOCKS_PER_SM) if cpu else (bd, bps)))
+        self._begin_bd = 1 if cpu and bd == 1 else _fp.BEGIN_BLOCK
+        nw = self._n // 4
+        units = (max(nw, 1) + bd - 1) // bd
+        cap = (getattr(d, "sm_count", 0) or 1) * bps if not cpu else 8
+        # at most MAX_ITERS words a thread (16-bit green counters): more blocks if the frame needs them
+        need = (nw + bd * _fp.MAX_ITERS - 1) // (bd * _fp.MAX_ITERS)
+        self._nblk = max(1, need, min(cap, units))
+        self._hist_flat = self.hist.flatten()
+        self._histn_flat = self.hist_N.flatten()
+        self._maphist_flat = self.map_hist.flatten()
+
+    # -- read-only descriptions of the pass -------------------------------------------------------------------
+
+    shape = property(lambda self: self._shape, doc="frame shape (H, W, C)")
+    k = property(lambda self: self._k, doc="window length in frames")
+    n_maps = property(lambda self: self._n_maps, doc="map axes M")
+    write_maps = property(lambda self: self._write_maps, doc="whether the map images are written")
+    write_view = property(lambda self: self._write_view, doc="whether N_k's uint8 view is written")
+    device = property(lambda self: self._device, doc="the Warp device of every buffer")
+    dtype = property(lambda self: self._dtype, doc="NumPy dtype of N (uint16 for k <= 258, uint32 beyond)")
+    n = property(lambda self: self._n, doc="bytes a frame (H * W * C)")
+    npix = property(lambda self: self._npix, doc="pixels a frame (H * W)")
+    display_mode = property(lambda self: DISPLAY_MODES[self._mode], doc='the view of N_k: "saturate" or "mean"')
+
+    @property
+    def ring(self) -> wp.array:
+        """The k - 1 newest differences ``(k - 1, n)`` uint8 (a view: rows are padded to 4 bytes)."""
+        return self._ring[:, : self._n]
 
     def reset(self) -> None:
         """Start a new stream: forget the frames and samples seen (graph-safe)."""
@@ -418,56 +500,92 @@ class FramePass:
         self._prev_lam.fill_(np.nan)
 
     def _frame_array(self, frame) -> wp.array:
-        return _stream_frame(frame, self.shape, self.n, self.device, self._frame)
+        f = _stream_frame(frame, self.shape, self.n, self.device, self._frame)
+        if self._tiled and f.ptr % 4:
+            # the CUDA pass reads words: a frame that starts off a 4-byte boundary goes through the staging buffer
+            wp.copy(self._frame, f)
+            return self._frame
+        return f
+
+    def _samples(self, samples) -> wp.array:
+        m = self.n_maps
+        if samples is None:
+            raise ValueError(f"samples: {m} map axes need {m} samples per frame, got None")
+        if isinstance(samples, wp.array) and samples.device == self.device and samples.dtype == wp.float64:
+            if samples.size != m:
+                raise ValueError(f"samples: expected {m} values, got {samples.size}")
+            if samples.ndim == 1:
+                return samples  # read in place by the kernels: no copy launch
+            wp.copy(self._cur_s, samples.flatten() if samples.is_contiguous else samples.contiguous().flatten())
+            return self._cur_s
+        s = np.asarray(to_numpy(samples), dtype=np.float64).reshape(-1)
+        if s.size != m:
+            raise ValueError(f"samples: expected {m} values, got {s.size}")
+        self._cur_s.assign(s)
+        return self._cur_s
 
     def update(self, frame, samples=None) -> None:
         """Process one frame ``(H, W, C)`` uint8 with this frame's ``samples`` ``(M,)`` (one value per map axis)."""
         f = self._frame_array(frame)
         m = self.n_maps
-        if m:
-            if samples is None:
-                raise ValueError(f"samples: {m} map axes need {m} samples per frame, got None")
-            if isinstance(samples, wp.array) and samples.device == self.device and samples.dtype == wp.float64:
-                if samples.size != m:
-                    raise ValueError(f"samples: expected {m} values, got {samples.size}")
-                wp.copy(self._cur_s, samples)
-            else:
-                s = np.asarray(to_numpy(samples), dtype=np.float64).reshape(-1)
-                if s.size != m:
-                    raise ValueError(f"samples: expected {m} values, got {s.size}")
-                self._cur_s.assign(s)
+        cur = self._samples(samples) if m else self._cur_s
         d = self.device
+        begin = [self._prev_s, cur, self._prev_lam, self.state, self._scale, self._eps, self._zp, self._rp, self.lam,
+                 self.lut]
+        if self._tiled:
+            if m:
+                wp.launch_tiled(_fp._begin_tiled, dim=[m], inputs=[*begin, self._tab8, self._thr8, self._flags8],
+                                block_dim=self._begin_bd, device=d)
+            wp.launch_tiled(self._pass, dim=[self._nblk], block_dim=self._bd, device=d,
+                            inputs=self._pass_inputs(f, cur))
+            return
         if m:
-            wp.launch(_fp._begin, dim=(m, 256),
-                      inputs=[self._prev_s, self._cur_s, self._prev_lam, self.state, self._scale, self._eps, self._zp,
-                              self._rp, self.lam, self.lut, self._hist32, self._histn32, self._green32], device=d)
+            wp.launch(_fp._begin, dim=(m, 256), inputs=[*begin, self._hist32, self._histn32, self._green32], device=d)
         else:
             self._hist32.zero_()
             self._histn32.zero_()
-        common = [f, self.npix, self.shape[2], self._g, self.state, self.prev, self.ring, self.acc, self.lut,
-                  self._maps, int(self.write_maps), self._mode, self._denom, self._hist32, self._histn32,
-                  self._green32]
-        if self._tiled:
-            wp.launch_tiled(self._kern["tiled"], dim=[self._nblk], inputs=[*common, self._nblk, self._iters, self._bd],
-                            block_dim=self._bd, device=d)
-        else:
-            wp.launch(self._kern["rows"], dim=self.shape[0], inputs=[*common, self.shape[1]], device=d)
+        wp.launch(self._kern, dim=self.shape[0], device=d, inputs=[
+            f, self.npix, self.shape[2], self._g, self.state, self.prev, self._ring, self.acc, self.lut, self._maps,
+            int(self.write_maps), self._mode, self._denom, int(self.write_view), self._view, self._hist32,
+            self._histn32, self._green32, self.shape[1]])
         wp.launch(_fp._end, dim=(max(m, 1), self.shape[2]),
-                  inputs=[self._hist32, self._histn32, self._green32, self._end_lut, self.lam, self._cur_s,
-                          self.shape[2], self.k - 1, self.state, self.hist, self.hist_N, self._end_map_hist,
-                          self.green, self._prev_s, self._prev_lam], device=d)
+                  inputs=[self._hist32, self._histn32, self._green32, self._end_lut, self.lam, cur, self.shape[2],
+                          self.k - 1, self.state, self.hist, self.hist_N, self._end_map_hist, self.green,
+                          self._prev_s, self._prev_lam], device=d)
+
+    def _pass_inputs(self, f: wp.array, cur: wp.array) -> list:
+        """Arguments of the CUDA pass (kernels.frame_pass.pass_words) for frame ``f`` and samples ``cur``."""
+        return [f, self.n, self.n // 4, self.npix, self._g, self.state, self.prev, self._ring, self.acc, self._tab,
+                self._thr, self._flags, self.n_maps, int(self.write_maps), self._maps, int(self.write_view),
+                self._view, self._mode, self._denom, self._magic, self._hist64, self._histn64, self._green64,
+                self._ticket, self._nblk, self._hist_flat, self._histn_flat, self._maphist_flat, self.green, self.lam,
+                cur, self._prev_s, self._prev_lam, self.k - 1, self._nomask]
 
     @property
     def N(self) -> wp.array:
         """N_k ``(H, W, C)`` on the device (a view of the state)."""
         return self.acc.reshape(self.shape)
 
+    def _rows(self, buf: wp.array, rows: int) -> wp.array:
+        if self._stride == self.n:
+            return buf.reshape((rows,) + self.shape)
+        h, w, c = self.shape
+        return wp.array(ptr=buf.ptr, dtype=wp.uint8, shape=(rows, h, w, c), strides=(self._stride, w * c, c, 1),
+                        device=self.device)
+
     @property
     def maps(self) -> wp.array:
         """The map images ``(M, H, W, C)`` uint8 on the device (``write_maps=True`` only)."""
         if not self.write_maps:
             raise RuntimeError("maps: this FramePass was made with write_maps=False")
-        return self._maps.reshape((self.n_maps,) + self.shape)
+        return self._rows(self._maps, self.n_maps)
+
+    @property
+    def view(self) -> wp.array:
+        """N_k's uint8 view ``(H, W, C)`` on the device, :attr:`display_mode` (``write_view=True`` only)."""
+        if not self.write_view:
+            raise RuntimeError("view: this FramePass was made with write_view=False")
+        return self._view.reshape(self.shape)
 
     def results(self) -> dict:
         """This frame's results as NumPy arrays (a device-to-host read: a sync; streaming code batches these)."""
@@ -482,6 +600,8 @@ class FramePass:
                "map_hist": host(self.map_hist), "green": green, "green_ratio": green / self.npix}
         if self.write_maps:
             out["maps"] = host(self.maps)
+        if self.write_view:
+            out["view"] = host(self.view)
         return out
 
 

@@ -218,6 +218,55 @@ def test_lut_reference(device):
     assert (np.diff(lut[:-1].astype(int), axis=1) >= 0).all()
 
 
+def test_lut_monotone_for_every_lambda(device):
+    """The fused pass's green test relies on it: every Eq. 56 table is non-decreasing in v for lambda <= 255 and
+    non-increasing above (lambda = 128 / delta on a stream's first frame is not range-checked), rounding included."""
+    lam = np.concatenate([np.linspace(0.0, 300.0, 30001), np.geomspace(1e-9, 1e6, 4001),
+                          [254.999999999, 255.0, 255.000000001, 256.0, np.nan, np.inf]])
+    d = np.diff(F.sensor_lut(lam, device=device).numpy().astype(int), axis=1)
+    up, down = (d >= 0).all(axis=1), (d <= 0).all(axis=1)
+    assert (up | down).all()
+    assert up[lam <= 255].all() and down[lam >= 255].all()
+    assert not up[lam > 300].all()  # the decreasing kind exists: the pass must handle it
+
+
+def test_display_mean_at_the_uint16_limit(device):
+    # k = 258 (uint16 N up to 65535): (N + 128) // 257 must not wrap around in 16 bits
+    fr = np.zeros((258, 2, 3, 1), np.uint8)
+    fr[1::2] = 255
+    N = F.superimpose(fr, 258, device=device)
+    assert N.dtype == np.uint16 and (N == 65535).all()
+    np.testing.assert_array_equal(F.display(N, 258, "mean", device=device), 255)
+    np.testing.assert_array_equal(F.display(N - 200, 258, "mean", device=device), (65335 + 128) // 257)
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 1), (1, 1, 4), (3, 5, 4), (16, 24, 3), (37, 53, 4)],
+                         ids=lambda s: "x".join(map(str, s)))
+@pytest.mark.parametrize("block_dim", [1, 64])
+def test_gather_words_kernel_on_cpu(rng, shape, block_dim):
+    """The CUDA gather (uint32 words, packed tables in shared memory, 16 maps a launch, tail bytes) on the CPU."""
+    if block_dim > 1 and not hasattr(wp.config, "enable_cpu_blocks"):
+        pytest.skip("Warp without CPU blocks")
+    from relvis_warp.kernels import sensor_map as K
+
+    img = rng.integers(0, 256, size=shape, dtype=np.uint8)
+    lam = rng.uniform(0, 300, size=19)
+    lut = F.sensor_lut(lam, device="cpu")
+    n = img.size
+    out = wp.array(poison((19, n), np.uint8), dtype=wp.uint8, device="cpu")
+    saved = getattr(wp.config, "enable_cpu_blocks", False)
+    wp.config.enable_cpu_blocks = block_dim > 1
+    try:
+        for m0 in range(0, 19, K.GATHER_MAPS):
+            nblk = 3
+            wp.launch_tiled(K._gather_words, dim=[nblk], block_dim=block_dim, device="cpu",
+                            inputs=[wp.array(img.ravel(), dtype=wp.uint8, device="cpu"), n, n // 4, lut, m0,
+                                    min(K.GATHER_MAPS, 19 - m0), out, nblk])
+    finally:
+        wp.config.enable_cpu_blocks = saved
+    np.testing.assert_array_equal(out.numpy().reshape((19,) + shape), ref_map(img, lam))
+
+
 @pytest.mark.parametrize("shape", SIZES, ids=lambda s: "x".join(map(str, s)))
 def test_sensor_map_reference(device, rng, shape):
     img = rng.integers(0, 256, size=shape, dtype=np.uint8)
@@ -262,6 +311,20 @@ def test_green_ratio(device, rng):
         F.green_ratio(img, "gbr")
     with pytest.raises(ValueError, match="channels"):
         F.green_ratio(img[..., :1])
+
+
+@pytest.mark.parametrize("m", [1, 3, 16, 17, 33])
+def test_sensor_map_many_maps_and_layouts(device, rng, m):
+    """Every map count (CUDA: 16 maps a launch), a 4-aligned and an odd byte count, and an offset image."""
+    lam = rng.uniform(0, 255, size=m)
+    for shape in [(24, 40, 3), (5, 7, 3)]:
+        img = rng.integers(0, 256, size=shape, dtype=np.uint8)
+        out = wp.array(poison((m,) + shape, np.uint8), dtype=wp.uint8, device=device)
+        F.sensor_map(wp.array(img, dtype=wp.uint8, device=device), lam, out=out)
+        np.testing.assert_array_equal(out.numpy(), ref_map(img, lam))
+    flat = wp.array(rng.integers(0, 256, size=24 * 40 * 3 + 1, dtype=np.uint8), dtype=wp.uint8, device=device)
+    shifted = flat[1:].reshape((24, 40, 3))  # starts 1 byte past an allocation: the byte kernel takes it
+    np.testing.assert_array_equal(F.sensor_map(shifted, lam).numpy(), ref_map(shifted.numpy(), lam))
 
 
 def test_outputs_poisoned(device, rng):
