@@ -42,4 +42,12 @@ def graph_or_plain(device, fn):
     with wp.ScopedCapture(device=device) as cap:
         fn()
     graph = cap.graph
-    return lambda: wp.capture_launch(graph)
+
+    def replay():
+        # the closure holds fn, and so every array the graph's launches point at: a graph that outlives them
+        # replays into freed memory (the illegal memory access once seen at 720p and above, where the freed
+        # buffers were large enough to leave Warp's memory pool)
+        wp.capture_launch(graph)
+        return fn
+
+    return replay

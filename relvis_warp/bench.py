@@ -1100,6 +1100,29 @@ def _fast_spec(ctx: _Ctx, mod, label: str, h: int, w: int) -> _Spec:
 # per-frame host overhead (issue 6 item 2)
 
 
+def _stream_overhead(ctx: _Ctx, label: str, frames, b: int, host_time, common: dict) -> None:
+    """Host time per frame of ``FrameStream.step`` (the pipeline's device stage: fused pass, N_k view, history;
+    one CUDA-graph replay per frame on CUDA unless --no-graph), device frames in, a flush every 32 frames."""
+    from .stream import FrameStream
+
+    st = FrameStream(tuple(frames[0].shape), K, n_maps=MAPS, batch=32, graph=ctx.graphs, device=ctx.device)
+    smp = np.array([1.0, 2.0, 3.0])
+
+    def step(i):
+        if st.pending == st.batch:
+            st.flush()
+        st.step(frames[i % len(frames)], smp)
+
+    for i in range(2 * len(frames) + 2):
+        step(i)
+    ctx.sync()
+    how = "graph replay" if ctx.cuda and ctx.graphs else "plain launches"
+    ctx.emit(_row(ctx, **{**common, "kernel": "stream step host overhead"}, impl=how,
+                  **_stats(host_time(step)), timing=f"perf_counter / {b} steps",
+                  note="host time per frame to issue FrameStream.step (fused pass + history row; no sync inside "
+                       "the loop)" if ctx.cuda else "CPU launches run synchronously: includes the kernels' work"))
+
+
 def _overhead(ctx: _Ctx, label: str, h: int, w: int) -> None:
     fp, frames, host, ring, state, step = _fused_setup(ctx, h, w, ring=2)
     for i in range(max(2 * ring, ctx.warmup)):
@@ -1128,6 +1151,7 @@ def _overhead(ctx: _Ctx, label: str, h: int, w: int) -> None:
             "CPU launches run synchronously: host time per frame includes the kernels' work")
     per = f"perf_counter / {b} call" + ("s" if b > 1 else "")
     ctx.emit(_row(ctx, impl="plain launches", **_stats(host_time(step)), timing=per, note=note, **common))
+    _stream_overhead(ctx, label, frames, b, host_time, common)
     if not ctx.cuda:
         ctx.emit(_row(ctx, impl="graph replay", timing="N/A", note="N/A: CUDA graphs need a CUDA device", **common))
         return

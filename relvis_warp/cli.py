@@ -77,7 +77,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="which instant of a frames-CSV row is the frame's time: exposure start, exposure middle, or "
                         "the middle of exposure and rolling-shutter readout (default)")
     r.add_argument("--time-shift-ns", type=int, default=0, help="t_imu = t_cam + shift (Kalibr's convention)")
-    r.add_argument("--backend", default="opencv", choices=["opencv", "pyav"])
+    r.add_argument("--backend", default="auto", choices=["auto", "opencv", "pyav", "nvdec"],
+                   help="video decoder: nvdec (GPU, the nvdec extra; frames stay on the device), opencv, pyav; auto "
+                        "(default): nvdec when the run's device is CUDA and PyNvVideoCodec is installed, else opencv")
 
     i = sub.add_parser("info", help="print what the container says about a video")
     i.add_argument("video")
@@ -145,7 +147,7 @@ def _run(a) -> int:
     from .pipeline import Pipeline
 
     cfg = _config(a, a.out)
-    source = open_source(a.video, backend=a.backend)
+    source = open_source(a.video, backend=a.backend, device=cfg.device)
     if a.frames_csv:
         source = with_frame_timestamps(source, a.frames_csv, reference=a.frame_time)
     imu = read_imu(a.imu, format=a.imu_format) if a.imu else None

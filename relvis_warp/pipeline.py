@@ -1,12 +1,16 @@
-"""The streaming pipeline: a frame source and an IMU log through the fused frame pass, into per-frame records.
+"""The streaming pipeline: a frame source and an IMU log through the per-frame device stage, into records.
 
-Data path (one way): a decode thread fills a bounded queue -> (CUDA: a pinned staging ring and an upload stream)
--> :class:`relvis_warp.frames.FramePass` on the compute stream -> per-frame results copied into device history
-buffers -> one read-back per batch of frames -> records -> ``frames.parquet`` row groups, ``summary.json``, plots.
+Data path (one way): a decode thread fills a bounded queue (host decoders; a source of device frames is iterated on
+the main thread) -> :mod:`relvis_warp.io.sync` aligns each frame to the
+IMU log (:class:`~relvis_warp.io.sync.StreamAligner`, the same interpolation as ``align``) -> the device stage
+:class:`relvis_warp.stream.FrameStream` (upload, fused pass, N_k view, FAST, result history; one CUDA graph per
+frame on CUDA) -> host detectors and correspondence where they must run on the host -> one read-back per batch,
+overlapped with the next batch -> records -> ``frames.parquet`` row groups, ``summary.json``, plots.
 
-The per-frame step allocates nothing and never syncs: the host waits only when a batch is read back and when it
-reuses a staging buffer the upload of two frames ago still reads. Memory stays flat with stream length: every buffer
-is allocated once, records go to disk per batch.
+``Pipeline`` only orchestrates: it never touches the stage's buffers. The per-frame step allocates nothing and
+never syncs; memory stays flat with stream length (every buffer is allocated once, records go to disk per batch).
+Channel columns are named by colour (``peak_b``, ``peak_g``, ``peak_r``; ``gray`` for one channel), whatever
+order the frames arrive in (a source's ``order`` attribute, else the configuration's).
 
 Partial results survive: a source that ends early or breaks, a size change, an interrupt (KeyboardInterrupt)
 or any error stops the loop, the frames done are flushed, ``frames.parquet`` is closed valid, and ``summary.json``
@@ -27,11 +31,12 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-import warp as wp
 
-from ._arrays import get_device, row_launch
+from ._arrays import get_device, to_numpy
 from .errors import InputError, RelvisError, RelvisWarning
-from .frames import FramePass
+from .io.imu import ImuLog
+from .io.sync import StreamAligner, align
+from .stream import FrameStream
 
 _DENSITY_FRAMES = 8  # frames kept for the feature-density-vs-k plot (k = 1 .. 4 over 5 end frames)
 
@@ -107,45 +112,6 @@ class RunSummary:
     feature_density: dict = field(default_factory=dict)
 
 
-class _ImuInterp:
-    """Streaming alignment: each frame's IMU values interpolated linearly at its timestamp (t_imu = t_cam + shift).
-    Outside the log's time range the values are NaN (never extrapolated) and the frame is flagged."""
-
-    def __init__(self, imu, axes: list[str], shift_ns: int):
-        self.t = np.asarray(imu.t_ns, dtype=np.int64)
-        if hasattr(imu, "stack"):
-            self.v = np.asarray(imu.stack(axes), dtype=np.float64)
-        else:  # any object with t_ns and (N, 3) sensor arrays
-            cols = [np.asarray(getattr(imu, a.partition("_")[0]), np.float64)[:, "xyz".index(a[-1])] for a in axes]
-            self.v = np.stack(cols, -1) if cols else np.zeros((len(self.t), 0))
-        self.shift = int(shift_ns)
-        self.t0, self.t1 = int(self.t[0]), int(self.t[-1])
-        d = np.diff(self.t)
-        self.med_dt = float(np.median(d)) if len(d) else 0.0
-
-    def at(self, t_cam_ns: int, prev_t_cam_ns: int | None):
-        t = t_cam_ns + self.shift
-        inside = self.t0 <= t <= self.t1
-        if not inside:
-            return np.full(self.v.shape[1], np.nan), False, 0, False
-        i = int(np.searchsorted(self.t, t, side="right"))
-        j = max(i - 1, 0)
-        k = min(i, len(self.t) - 1)
-        if k == j:
-            vals = self.v[j].copy()
-        else:
-            w = (t - self.t[j]) / (self.t[k] - self.t[j])
-            vals = self.v[j] * (1 - w) + self.v[k] * w
-        n_in, gap = 0, False
-        if prev_t_cam_ns is not None:
-            a = int(np.searchsorted(self.t, prev_t_cam_ns + self.shift, side="left"))
-            n_in = i - a
-            lo, hi = max(a - 1, 0), min(i + 1, len(self.t))
-            seg = np.diff(self.t[lo:hi])
-            gap = bool(len(seg) and seg.max() > max(t_cam_ns - prev_t_cam_ns, 1))
-        return vals, True, n_in, gap
-
-
 def _progress_line(done: int, total: int | None, t0: float) -> str:
     el = max(time.perf_counter() - t0, 1e-9)
     rate = done / el
@@ -195,45 +161,54 @@ class Pipeline:
         """Process ``source`` (an iterable of ``(timestamp_ns, frame)``) with ``imu`` (an IMU log or None)."""
         cfg, s = self.config, self.summary
         self._open_out()
+        if imu is not None and not isinstance(imu, ImuLog):
+            # any object with t_ns and (N, 3) sensor arrays (validated by ImuLog)
+            imu = ImuLog(t_ns=imu.t_ns, **{k: getattr(imu, k, None) for k in ("gyro", "accel", "mag")},
+                         provenance=dict(getattr(imu, "provenance", {}) or {}))
         s.source = _source_info(source)
         axes = self._axes(imu)
         s.axes = axes
         imu_axes = [a for a in axes if a != "time"]
-        interp = _ImuInterp(imu, imu_axes, cfg.shift_ns) if imu is not None and len(imu_axes) else None
+        aligner = StreamAligner(imu, imu_axes, shift_ns=cfg.shift_ns) if imu is not None and imu_axes else None
         known = getattr(source, "timestamps_ns", None)
-        if interp is not None and known is not None and len(known) and hasattr(imu, "stack"):
+        if aligner is not None and known is not None and len(known):
             # frame times known before decoding (a frames CSV): a log that misses them all is bad input, said now
-            from .io.sync import align
-
             limit = cfg.max_frames if cfg.max_frames is not None else len(known)
             align(np.asarray(known)[:limit], imu, shift_ns=cfg.shift_ns, axes=imu_axes)
         if imu is not None:
             s.imu = dict(getattr(imu, "provenance", {}) or {})
             s.imu.setdefault("samples", int(len(imu.t_ns)))
         writer = _RecordWriter(os.path.join(cfg.out, "frames.parquet"), s)
+        # A source that yields device frames launches its own kernels (NVDEC's colour conversion, the renderer) on
+        # the device's current stream, which the stage captures its CUDA graph on: it is iterated on this thread,
+        # so nothing else can launch into a capture, and its ring of frame buffers is reused strictly in stream
+        # order. Host decoders run in a decode thread that fills a bounded queue.
+        inline = bool(getattr(source, "device_frames", False))
         q: queue.Queue = queue.Queue(maxsize=cfg.queue)
         stop = threading.Event()
-        reader = threading.Thread(target=_decode, args=(source, q, stop, cfg.max_frames), daemon=True)
+        reader = None if inline else threading.Thread(target=_decode, args=(source, q, stop, cfg.max_frames),
+                                                      daemon=True)
+        items = _inline(source, cfg.max_frames) if inline else _queued(q)
         t_start = time.perf_counter()
         progress = cfg.progress if cfg.progress is not None else sys.stderr.isatty()
         total = s.source.get("frame_count")
         if cfg.max_frames is not None and total:
             total = min(total, cfg.max_frames)
-        state: dict[str, Any] = {}
-        counts = {"in_range": 0, "outside": 0, "gaps": 0}
-        reader.start()
+        run = _Run(axes=axes, aligner=aligner, writer=writer)
+        if reader is not None:
+            reader.start()
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", RelvisWarning)
                 try:
-                    self._loop(q, axes, interp, writer, state, counts, progress, total, t_start)
+                    self._loop(items, run, progress, total, t_start, getattr(source, "order", cfg.order))
                 finally:
                     s.warnings += sorted({str(w.message) for w in caught})
-            if interp is not None and s.frames and counts["in_range"] == 0:
-                raise InputError(f"the IMU log ({interp.t0 / 1e9:.3f} .. {interp.t1 / 1e9:.3f} s) does not overlap "
-                                 f"the video's frames on the IMU clock: no frame was aligned")
-            if interp is not None and counts["gaps"]:
-                s.warnings.append(f"{counts['gaps']} frame(s) have an IMU gap longer than their frame interval "
+            if aligner is not None and s.frames and run.counts["in_range"] == 0:
+                raise InputError(f"the IMU log ({aligner.t0_ns / 1e9:.3f} .. {aligner.t1_ns / 1e9:.3f} s) does not "
+                                 f"overlap the video's frames on the IMU clock: no frame was aligned")
+            if aligner is not None and run.counts["gaps"]:
+                s.warnings.append(f"{run.counts['gaps']} frame(s) have an IMU gap longer than their frame interval "
                                   f"(flagged in imu_gap)")
             ended_early = getattr(source, "ended_early", None)
             if ended_early:
@@ -245,92 +220,52 @@ class Pipeline:
         finally:
             stop.set()
             _drain(q)
+            if inline:
+                items.close()  # the source's generator ends here (its reader is released)
             try:
-                self._flush(state, writer)
+                self._flush(run, final=True)
             finally:
                 writer.close()
                 s.seconds = time.perf_counter() - t_start
                 s.fps = s.frames / s.seconds if s.seconds > 0 else 0.0
-                s.alignment = counts if interp is not None else {}
+                s.alignment = run.counts if aligner is not None else {}
                 if progress:
                     sys.stderr.write(_progress_line(s.frames, total, t_start) + "\n")
-                self._finish(state, axes)
+                self._finish(run)
         return s
 
-    def _setup_pass(self, frame_shape, axes, state):
+    def _stage(self, frame_shape, run: _Run, order: str) -> FrameStream:
         cfg = self.config
         shape = tuple(int(x) for x in frame_shape)
         if len(shape) == 2:
             shape = shape + (1,)
-        fp = FramePass(shape, cfg.k, n_maps=len(axes), delta=cfg.delta, zero=cfg.zero, out_of_range=cfg.out_of_range,
-                       display=cfg.display, order=cfg.order if shape[2] >= 3 else "bgr", device=self.device)
-        d, B, m, c = self.device, cfg.batch, max(len(axes), 1), shape[2]
-        state.update(
-            fp=fp, shape=shape, n=int(np.prod(shape)), slot=0, pending=[],
-            h_img=wp.zeros((B, c, 256), dtype=wp.int64, device=d),
-            h_n=wp.zeros((B, c, 256), dtype=wp.int64, device=d),
-            h_map=wp.zeros((B, m, c, 256), dtype=wp.int64, device=d),
-            h_lam=wp.zeros((B, m), dtype=wp.float64, device=d),
-            h_green=wp.zeros((B, m), dtype=wp.int64, device=d),
-        )
-        self._setup_features(shape, state)
-        if not d.is_cpu:
-            # pinned staging ring and an upload stream, so the H2D copy of frame i+1 overlaps compute of frame i
-            state.update(
-                pinned=[wp.empty(state["n"], dtype=wp.uint8, device="cpu", pinned=True) for _ in range(2)],
-                pinned_s=[wp.empty(m, dtype=wp.float64, device="cpu", pinned=True) for _ in range(2)],
-                dev_f=[wp.empty(state["n"], dtype=wp.uint8, device=d) for _ in range(2)],
-                dev_s=[wp.empty(m, dtype=wp.float64, device=d) for _ in range(2)],
-                up=wp.Stream(d), comp=wp.get_stream(d), up_done=[None, None], comp_done=[None, None],
-            )
-        return fp
-
-    def _setup_features(self, shape, state):
-        cfg, d = self.config, self.device
-        if "fast" in cfg.features:
-            from .fast import FastDetector
-            from .kernels import superimpose as _si
-
-            fp = state["fp"]
-            state["fast"] = FastDetector(shape, cfg.fast_threshold, True, device=d)
-            state["fast_n"] = FastDetector(shape, cfg.fast_threshold, True, device=d)
-            state["nview"] = wp.empty(state["n"], dtype=wp.uint8, device=d)
-            state["nview_kernel"] = _si.KERNELS[fp._wdt]["display"]
-            state["h_fast"] = wp.zeros((cfg.batch, 2), dtype=wp.int32, device=d)
+        density = bool(cfg.features) and cfg.plots
+        run.stage = FrameStream(
+            shape, cfg.k, n_maps=len(run.axes), delta=cfg.delta, zero=cfg.zero, out_of_range=cfg.out_of_range,
+            display=cfg.display, order=order if shape[2] >= 3 else "bgr",
+            fast_threshold=cfg.fast_threshold if "fast" in cfg.features else None, batch=cfg.batch,
+            keep_first=_DENSITY_FRAMES if density else 0, view=cfg.plots, device=self.device)
+        run.shape = shape
         host = [f for f in cfg.features if f != "fast"]
         if host:
             from .features import make_detector
 
-            state["host_det"] = {f: make_detector(f) for f in host}
-        if cfg.correspondence:
-            state["gray"] = []
-        state["first"] = []  # host copies of the first frames, for the feature-density-vs-k plot
+            run.host_det = {f: make_detector(f) for f in host}
+        return run.stage
 
-    def _features(self, frame, dev_frame, state, rec):
-        """Per-frame features: FAST on the device into the history ring; host detectors and correspondence on the
-        host frame (one device-to-host copy a frame when the frame lives on the device)."""
-        cfg, fp, slot = self.config, state["fp"], state["slot"] - 1
-        if "fast" in state:
-            state["fast"].detect(dev_frame)
-            shape = state["shape"]
-            row_launch(state["nview_kernel"], state["n"], shape[1] * shape[2],
-                       [fp.acc, fp._mode, fp._denom, state["nview"]], self.device)
-            state["fast_n"].detect(state["nview"].reshape(shape))
-            wp.copy(state["h_fast"], state["fast"].found, dest_offset=2 * slot, count=1)
-            wp.copy(state["h_fast"], state["fast_n"].found, dest_offset=2 * slot + 1, count=1)
-        if len(state["first"]) < _DENSITY_FRAMES:
-            state["first"].append(np.array(frame.numpy() if isinstance(frame, wp.array) else frame, copy=True))
-        if "host_det" not in state and not cfg.correspondence:
-            return
-        host = frame.numpy() if isinstance(frame, wp.array) else np.asarray(frame)
+    def _host_features(self, frame, run: _Run, rec: dict) -> None:
+        """Per-frame host work: OpenCV detectors and correspondence on the host frame (one device-to-host copy a
+        frame when the frame lives on the device)."""
+        cfg = self.config
+        host = to_numpy(frame)
         from .features import detect, to_gray
 
-        for name, det in state.get("host_det", {}).items():
+        for name, det in run.host_det.items():
             rec[f"{name}_count"] = int(len(detect(host, det)))
         if cfg.correspondence:
             from .correspondence import match_features, vanishing_point
 
-            g = state["gray"]
+            g = run.gray
             g.append(to_gray(host))
             if len(g) > cfg.corr_gap + 1:
                 g.pop(0)
@@ -339,169 +274,137 @@ class Pipeline:
                 vp = vanishing_point(m.p1, m.p2)
                 rec["matches"] = int(m.good.sum())
                 rec.update(vp.as_record())
-                state["last_corr"] = (m.p1, m.p2, vp, host, rec["frame"])
+                run.last_corr = (m.p1, m.p2, vp, host, rec["frame"])
             else:
                 rec["matches"] = 0
                 rec.update({"vp_found": False, "vp_x": None, "vp_y": None, "vp_residual_px": None, "vp_lines": 0,
                             "vp_inliers": 0, "vp_reason": "no earlier frame yet"})
 
-    def _loop(self, q, axes, interp, writer, state, counts, progress, total, t_start):
+    def _loop(self, items, run: _Run, progress, total, t_start, order: str):
         cfg, s = self.config, self.summary
-        prev_t = None
+        axes, aligner, counts = run.axes, run.aligner, run.counts
         t_first = None
         last_progress = 0.0
         i = 0
-        while True:
-            item = q.get()
-            if item is _END:
-                return
-            if isinstance(item, BaseException):
-                raise item
-            ts, frame = item
+        time_axis = axes.index("time") if "time" in axes else None
+        host_work = bool(run.host_det) or cfg.correspondence
+        vals = np.zeros(len(axes))
+        for ts, frame in items:
             ts = int(ts)
-            if "fp" not in state:
-                self._setup_pass(frame.shape, axes, state)
+            if run.stage is None:
+                self._stage(frame.shape, run, order)
                 t_first = ts
-            shape = state["shape"]
+            shape = run.shape
             fshape = tuple(frame.shape) if len(frame.shape) == 3 else tuple(frame.shape) + (1,)
             if fshape != shape:
                 raise InputError(f"frame {i}: size changed mid-stream from {shape} to {fshape}")
-            vals = np.zeros(len(axes))
             rec = {"frame": i, "timestamp_ns": ts}
-            if interp is not None:
-                if i == 0 and ts + interp.shift > interp.t1:
-                    raise InputError(f"the IMU log ({interp.t0 / 1e9:.3f} .. {interp.t1 / 1e9:.3f} s) ends before the "
-                                     f"video's first frame ({(ts + interp.shift) / 1e9:.3f} s on the IMU clock): no "
-                                     f"overlap; check --frames-csv or --time-shift-ns")
-                v, inside, n_in, gap = interp.at(ts, prev_t)
+            if aligner is not None:
+                if i == 0 and ts + aligner.shift_ns > aligner.t1_ns:
+                    raise InputError(f"the IMU log ({aligner.t0_ns / 1e9:.3f} .. {aligner.t1_ns / 1e9:.3f} s) ends "
+                                     f"before the video's first frame ({(ts + aligner.shift_ns) / 1e9:.3f} s on the "
+                                     f"IMU clock): no overlap; check --frames-csv or --time-shift-ns")
+                v, inside, n_in, gap = aligner(ts)
                 vals[: len(v)] = v
                 counts["in_range" if inside else "outside"] += 1
                 counts["gaps"] += int(gap)
                 rec.update(imu_in_range=inside, imu_samples=n_in, imu_gap=gap)
-            if "time" in axes:
+            if time_axis is not None:
                 # seconds since the first frame, offset by 1 s so s[n-1] + s[n] never vanishes
-                vals[axes.index("time")] = (ts - t_first) / 1e9 + 1.0
-            dev_frame = self._step(frame, vals, state)
-            if self.config.features or self.config.correspondence:
-                self._features(frame, dev_frame, state, rec)
-            state["pending"].append(rec)
-            prev_t = ts
+                vals[time_axis] = (ts - t_first) / 1e9 + 1.0
+            run.stage.step(frame, vals)
+            if host_work:
+                self._host_features(frame, run, rec)
+            run.rows.append(rec)
             i += 1
             s.frames = i
-            if len(state["pending"]) == cfg.batch:
-                self._flush(state, writer)
-            if i == cfg.snapshot or (state.get("snap") is None and i == 1):
-                state["snap"] = self._snapshot(frame, state)
+            if i == 1 or i == cfg.snapshot:
+                if cfg.plots:
+                    run.stage.snapshot()
+                run.snap_corr = run.last_corr
+            if len(run.rows) == cfg.batch:
+                self._flush(run)
             if progress and time.perf_counter() - last_progress > 0.25:
                 last_progress = time.perf_counter()
                 sys.stderr.write(_progress_line(i, total, t_start))
                 sys.stderr.flush()
 
-    def _step(self, frame, vals, state):
-        fp = state["fp"]
-        slot = state["slot"]
-        if self.device.is_cpu or isinstance(frame, wp.array) and frame.device == self.device:
-            fp.update(frame, vals if fp.n_maps else None)
-            dev_frame = frame
-        else:
-            j = slot % 2
-            up, comp = state["up"], state["comp"]
-            if state["up_done"][j] is not None:
-                wp.synchronize_event(state["up_done"][j])  # the staging buffer's last upload has finished
-            state["pinned"][j].numpy()[:] = np.asarray(frame).reshape(-1)
-            if fp.n_maps:
-                state["pinned_s"][j].numpy()[:] = vals
-            if state["comp_done"][j] is not None:
-                up.wait_event(state["comp_done"][j])  # compute of two frames ago no longer reads dev_f[j]
-            wp.copy(state["dev_f"][j], state["pinned"][j], stream=up)
-            wp.copy(state["dev_s"][j], state["pinned_s"][j], stream=up)
-            state["up_done"][j] = up.record_event()
-            comp.wait_event(state["up_done"][j])
-            fp.update(state["dev_f"][j], state["dev_s"][j] if fp.n_maps else None)
-            dev_frame = state["dev_f"][j].reshape(state["shape"])
-            state["comp_done"][j] = comp.record_event()
-        # this frame's results into the history ring (device to device, no sync)
-        for src, dst in ((fp.hist, state["h_img"]), (fp.hist_N, state["h_n"]), (fp.map_hist, state["h_map"]),
-                         (fp.lam, state["h_lam"]), (fp.green, state["h_green"])):
-            n = src.size
-            if n:
-                wp.copy(dst, src, dest_offset=slot * n, count=n)
-        state["slot"] = slot + 1
-        return dev_frame
+    def _flush(self, run: _Run, final: bool = False):
+        """Hand the batch's read-back to the device (no wait) and write the batch before it: the host builds
+        records of batch b while the device works on batch b + 1. ``final`` writes everything."""
+        if run.stage is not None and run.rows:
+            run.inflight.append((run.stage.flush(), run.rows))
+            run.rows = []
+        while run.inflight and (final or len(run.inflight) > 1):
+            batch, rows = run.inflight.pop(0)
+            run.writer.write(self._records(run, batch.result(), rows))
 
-    def _flush(self, state, writer):
-        """Read the batch's results back (one sync) and write them as one row group."""
-        pending = state.get("pending")
-        if not pending:
-            return
-        n = len(pending)
-        fp = state["fp"]
-        h_img = state["h_img"].numpy()[:n]
-        h_n = state["h_n"].numpy()[:n]
-        m = fp.n_maps
-        h_map = state["h_map"].numpy()[:n, :m]
-        lam = state["h_lam"].numpy()[:n, :m]
-        green = state["h_green"].numpy()[:n, :m] / fp.npix
-        axes = self.summary.axes
-        k = self.config.k
-        h_fast = state["h_fast"].numpy()[:n] if "h_fast" in state else None
-        for r, rec in enumerate(pending):
-            rec["k"] = min(rec["frame"] + 1, k)
-            if h_fast is not None:
-                rec["fast_count"] = int(h_fast[r, 0])
-                rec["fast_count_nk"] = int(h_fast[r, 1])
-            for c in range(h_img.shape[1]):
-                rec[f"peak_c{c}"] = int(h_img[r, c].argmax())
-                rec[f"peak_height_c{c}"] = int(h_img[r, c].max())
-                rec[f"n_peak_c{c}"] = int(h_n[r, c].argmax())
-                rec[f"n_peak_height_c{c}"] = int(h_n[r, c].max())
-            for a, name in enumerate(axes):
-                rec[f"lam_{name}"] = float(lam[r, a])
-                rec[f"green_{name}"] = float(green[r, a])
-                for c in range(h_map.shape[2]):
-                    rec[f"map_peak_{name}_c{c}"] = int(h_map[r, a, c].argmax())
-        writer.write(pending)
-        state["pending"] = []
-        state["slot"] = 0
+    def _records(self, run: _Run, cols: dict, rows: list[dict]) -> dict:
+        """One batch as record columns: the host's per-frame values, then the stage's, named by colour."""
+        out: dict[str, list | np.ndarray] = {}
+        for key in rows[0]:
+            out[key] = [r.get(key) for r in rows]
+        out["k"] = cols["k"]
+        if "fast_count" in cols:
+            out["fast_count"], out["fast_count_nk"] = cols["fast_count"], cols["fast_count_nk"]
+        for c, ch in enumerate(run.stage.channels):
+            out[f"peak_{ch}"] = cols["peak"][:, c]
+            out[f"peak_height_{ch}"] = cols["peak_height"][:, c]
+            out[f"n_peak_{ch}"] = cols["n_peak"][:, c]
+            out[f"n_peak_height_{ch}"] = cols["n_peak_height"][:, c]
+        for a, name in enumerate(run.axes):
+            out[f"lam_{name}"] = cols["lam"][:, a]
+            out[f"green_{name}"] = cols["green_ratio"][:, a]
+            for c, ch in enumerate(run.stage.channels):
+                out[f"map_peak_{name}_{ch}"] = cols["map_peak"][:, a, c]
+        return out
 
-    def _snapshot(self, frame, state):
-        """Host copies of one frame's N_k view and sensor maps, for the PNGs (a sync, once per run)."""
-        from .frames import display, sensor_map
-
-        fp = state["fp"]
-        n_view = display(fp.N.numpy(), self.config.k, self.config.display, device="cpu")
-        img = frame.numpy() if isinstance(frame, wp.array) else np.asarray(frame)
-        lam = fp.lam.numpy()[: fp.n_maps].copy()
-        maps = sensor_map(img, lam, device="cpu") if fp.n_maps else None
-        return {"frame": img.copy(), "N": n_view, "maps": maps, "lam": lam, "index": self.summary.frames,
-                "corr": state.get("last_corr")}
-
-    def _finish(self, state, axes):
+    def _finish(self, run: _Run):
         cfg, s = self.config, self.summary
         out = cfg.out
         s.outputs = sorted({*s.outputs, "frames.parquet" if os.path.exists(os.path.join(out, "frames.parquet"))
                             else "frames.csv", "summary.json"})
-        if cfg.plots and s.frames:
+        if cfg.plots and s.frames and run.stage is not None:
             try:
                 from .plot import feature_plots, stream_plots
 
-                s.outputs = sorted({*s.outputs, *stream_plots(out, s, state.get("snap"))})
+                snap = run.stage.snapshot_arrays()
+                if snap is not None:
+                    snap["corr"] = run.snap_corr
+                    snap["index"] += 1
+                s.outputs = sorted({*s.outputs, *stream_plots(out, s, snap)})
                 if cfg.features or cfg.correspondence:
                     density = None
-                    first = state.get("first") or []
-                    if cfg.features and len(first) >= 2:
+                    first = run.stage.first_frames()
+                    if cfg.features and first is not None and first.shape[0] >= 2:
                         from .features import feature_density
 
-                        ks = tuple(range(1, min(4, len(first)) + 1))
-                        density = feature_density(np.stack(first), ks=ks, detectors=list(cfg.features), device="cpu")
+                        ks = tuple(range(1, min(4, first.shape[0]) + 1))
+                        density = feature_density(first, ks=ks, detectors=list(cfg.features), device=self.device)
                         s.feature_density = density.to_dict()
-                    snap = state.get("snap") or {}
-                    s.outputs = sorted({*s.outputs, *feature_plots(out, density, snap.get("corr")
-                                                                   or state.get("last_corr"))})
+                    s.outputs = sorted({*s.outputs, *feature_plots(out, density, run.snap_corr or run.last_corr)})
             except ImportError as e:
                 s.warnings.append(f"plots skipped: {e}")
         with open(os.path.join(out, "summary.json"), "w") as f:
             json.dump(asdict(s), f, indent=2, default=_json_default)
+
+
+@dataclass(eq=False)
+class _Run:
+    """The state of one run: the stage (made at the first frame), the batch being stepped and the one in flight."""
+
+    axes: list
+    aligner: StreamAligner | None
+    writer: Any
+    stage: FrameStream | None = None
+    shape: tuple = ()
+    rows: list = field(default_factory=list)
+    inflight: list = field(default_factory=list)
+    counts: dict = field(default_factory=lambda: {"in_range": 0, "outside": 0, "gaps": 0})
+    host_det: dict = field(default_factory=dict)
+    gray: list = field(default_factory=list)
+    last_corr: Any = None
+    snap_corr: Any = None
 
 
 _END = object()
@@ -518,6 +421,24 @@ def _decode(source, q: queue.Queue, stop: threading.Event, max_frames):
         _put(q, stop, e)
     finally:
         _put(q, stop, _END)
+
+
+def _queued(q: queue.Queue):
+    """The decode thread's items, in order; an exception it caught is raised here."""
+    while True:
+        item = q.get()
+        if item is _END:
+            return
+        if isinstance(item, BaseException):
+            raise item
+        yield item
+
+
+def _inline(source, max_frames):
+    for i, item in enumerate(source):
+        if max_frames is not None and i >= max_frames:
+            return
+        yield item
 
 
 def _put(q, stop, item):
@@ -552,6 +473,10 @@ def _source_info(source) -> dict:
     return info
 
 
+def _plain(v):
+    return v.item() if isinstance(v, np.generic) else v
+
+
 def _json_default(o):
     if isinstance(o, (np.integer,)):
         return int(o)
@@ -581,14 +506,15 @@ class _RecordWriter:
         if os.path.exists(path):
             os.remove(path)
 
-    def write(self, rows: list[dict]):
+    def write(self, cols: dict):
+        """Append one batch: ``cols`` maps column names to equal-length lists or 1-D arrays."""
         if self._cols is None:
-            self._cols = list(rows[0])
+            self._cols = list(cols)
         if self._pa:
             import pyarrow as pa
             import pyarrow.parquet as pq
 
-            table = pa.Table.from_pylist(rows)
+            table = pa.Table.from_pydict({k: (v if isinstance(v, list) else np.asarray(v)) for k, v in cols.items()})
             if self._writer is None:
                 self._writer = pq.ParquetWriter(self.path, table.schema)
             self._writer.write_table(table.cast(self._writer.schema))
@@ -597,9 +523,10 @@ class _RecordWriter:
 
             if self._csv is None:
                 self._fh = open(os.path.splitext(self.path)[0] + ".csv", "w", newline="")
-                self._csv = csv.DictWriter(self._fh, fieldnames=self._cols)
-                self._csv.writeheader()
-            self._csv.writerows(rows)
+                self._csv = csv.writer(self._fh)
+                self._csv.writerow(self._cols)
+            n = len(next(iter(cols.values())))
+            self._csv.writerows([[_plain(cols[k][r]) for k in self._cols] for r in range(n)])
             self._fh.flush()
 
     def close(self):

@@ -157,6 +157,9 @@ def schlingel(points, path, *, form: str = "unrestricted", labels=None, title=No
 __all__ = ["schlingel"]
 
 
+_CHANNEL_COLORS = {"b": "#1f5fa8", "g": "#2a8a3e", "r": "#c8321e", "a": "#555555", "gray": "#222222"}
+
+
 def _read_records(out: str) -> dict[str, np.ndarray]:
     """The per-frame records of a run (``frames.parquet``, else ``frames.csv``) as columns."""
     pq_path = os.path.join(out, "frames.parquet")
@@ -183,14 +186,14 @@ def stream_plots(out: str, summary, snap: dict | None) -> list[str]:
     written = []
     if cols:
         frame = cols["frame"]
-        chans = sorted(int(k[6:]) for k in cols if k.startswith("peak_c"))
+        # channel columns are named by colour (peak_b, peak_g, peak_r; peak_gray for one channel)
+        chans = [k[5:] for k in cols if k.startswith("peak_") and not k.startswith("peak_height_")]
         fig = Figure(figsize=(11, 7.5), dpi=110)
         ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
-        names = "BGR" if len(chans) >= 3 else [str(c) for c in chans]
-        for c in chans:
-            col = _COLORS[c % len(_COLORS)] if len(chans) < 3 else ("#1f5fa8", "#2a8a3e", "#c8321e", "#555555")[c]
-            ax1.plot(frame, cols[f"peak_c{c}"], color=col, lw=1.2, label=f"frame, channel {names[c]}")
-            ax1.plot(frame, cols[f"n_peak_c{c}"], color=col, lw=1.0, ls="--", label=f"N_k view, channel {names[c]}")
+        for ch in chans:
+            col = _CHANNEL_COLORS.get(ch, "#555555")
+            ax1.plot(frame, cols[f"peak_{ch}"], color=col, lw=1.2, label=f"frame, channel {ch}")
+            ax1.plot(frame, cols[f"n_peak_{ch}"], color=col, lw=1.0, ls="--", label=f"N_k view, channel {ch}")
         ax1.set_ylabel("histogram peak bin")
         ax1.set_title(f"Histogram peaks over time (k = {summary.config.get('k')}, Fig. 15)")
         ax1.legend(ncol=3, fontsize=7, loc="upper right")
@@ -215,7 +218,8 @@ def stream_plots(out: str, summary, snap: dict | None) -> list[str]:
                    zip(summary.axes, snap["lam"], maps if maps is not None else [], strict=False)]
         for p, (title, img) in enumerate(panels):
             ax = fig.add_subplot(nrow, ncol, p + 1)
-            im = img[..., ::-1] if img.shape[-1] == 3 else img[..., 0]  # BGR -> RGB for display
+            bgr = tuple(snap.get("channels", ("b", "g", "r")))[:3] == ("b", "g", "r")
+            im = (img[..., 2::-1] if bgr else img[..., :3]) if img.shape[-1] >= 3 else img[..., 0]  # as RGB
             ax.imshow(im, cmap=None if img.shape[-1] == 3 else "gray")
             ax.set_title(title, fontsize=8)
             ax.axis("off")

@@ -20,7 +20,8 @@ FAST = bench._fast_usable(bench._fast_module())
 EXPECTED = {("ceiling: d2d copy", "wp.copy"), ("ceiling: host memory", "np.copyto x1"), ("boost", "relvis"),
             ("rotate4d", "relvis"), ("superimpose step", "relvis"), ("histogram", "relvis"),
             ("sensor maps x3", "relvis"), ("sensor maps x12", "relvis"), ("fused pass", "relvis"),
-            ("fused pass host overhead", "plain launches"), ("fused pass host overhead", "graph replay")}
+            ("fused pass host overhead", "plain launches"), ("fused pass host overhead", "graph replay"),
+            ("stream step host overhead", "plain launches")}
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +64,7 @@ def test_quick_run_rows(quick):
         assert r["seconds_min"] <= r["seconds"] <= r["seconds_max"]
         assert r["spread"] >= 0 and math.isfinite(r["spread"])
         assert r["repeats"] == 3
-        if r["kernel"] == "fused pass host overhead":
+        if r["kernel"] in ("fused pass host overhead", "stream step host overhead"):
             assert r["bytes"] is None and r["gbps"] is None
             continue
         for k in ("bytes", "gbps", "ceiling_gbps", "pct_of_ceiling", "working_set_bytes"):
@@ -118,15 +119,16 @@ def test_table_prints(quick):
     assert lines[1] == bench.table_header()
     body = [ln for ln in lines[2:-1] if "  skipped: " not in ln]  # FAST says so when it cannot run
     assert len(body) == len(rows)
-    # fixed-width columns: every field starts where its header does
-    head = lines[1]
-    starts = [head.index(h) for h in ("impl", "size", "dtype", "GB/s", "baseline", "ratio")]
+    # parsed, not sliced: a value wider than its column (a ratio of 10.00x, say) shifts the fields after it, so
+    # the fields are read by splitting at runs of two or more spaces, in the header's order
+    import re
+
+    names = re.split(r" {2,}", lines[1].strip())
+    assert names[:4] == ["kernel", "impl", "size", "dtype"]
     for ln, r in zip(body, rows, strict=True):
         assert ln == bench.format_row(r)
-        assert ln.startswith(r["kernel"]) and ln[starts[0]:].startswith(r["impl"])
-        assert ln[starts[1]:].startswith(r["size"]) and ln[starts[2]:].startswith(r["dtype"])
-        for s in starts:
-            assert ln[s - 2:s] == "  " or ln[s - 2:s].strip() == ""
+        fields = re.split(r" {2,}", ln.strip())
+        assert fields[:4] == [r["kernel"], r["impl"], r["size"], r["dtype"]], (fields, r)
     assert any(" N/A" in ln for ln in body)  # the CPU's graph-replay row
     assert lines[-1].startswith("ceiling: d2d copy")
 

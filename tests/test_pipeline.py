@@ -48,13 +48,13 @@ def test_records_match_the_frame_pass(tmp_path, device, rng):
         vals.append((ts - src[0][0]) / 1e9 + 1.0)
         fp.update(fr, vals)
         r = fp.results()
-        for c in range(3):
-            assert rec[f"peak_c{c}"][n] == r["hist"][c].argmax()
-            assert rec[f"n_peak_c{c}"][n] == r["hist_N"][c].argmax()
+        for c, ch in enumerate("bgr"):
+            assert rec[f"peak_{ch}"][n] == r["hist"][c].argmax()
+            assert rec[f"n_peak_{ch}"][n] == r["hist_N"][c].argmax()
         for a, name in enumerate(s.axes):
             assert rec[f"lam_{name}"][n] == pytest.approx(r["lam"][a], rel=1e-12, abs=1e-12)
             assert rec[f"green_{name}"][n] == pytest.approx(r["green_ratio"][a], abs=0)
-            assert rec[f"map_peak_{name}_c1"][n] == r["map_hist"][a, 1].argmax()
+            assert rec[f"map_peak_{name}_g"][n] == r["map_hist"][a, 1].argmax()
         assert rec["k"][n] == min(n + 1, 3)
         assert rec["imu_in_range"][n]
 
@@ -175,3 +175,42 @@ def test_no_vanishing_point_is_a_record_not_a_crash(tmp_path):
     assert s.frames == 4 and rec["vp_found"] == [False] * 4 and rec["vp_x"] == [None] * 4
     with pytest.raises(InputError, match="features: unknown detector"):
         PipelineConfig(out="x", features=("harris",))
+
+
+@pytest.mark.cuda
+def test_cuda_run_equals_cpu_and_launches_no_cpu_kernel(tmp_path, rng, monkeypatch):
+    """On a CUDA device every kernel of a run (stage, FAST, snapshot maps, feature density) runs on the GPU, and the
+    records equal the CPU run's, column for column."""
+    import warp as wp
+
+    if not wp.is_cuda_available():
+        pytest.skip("needs a CUDA device")
+    src = stream(rng, 21)
+    imu = fake_imu(-10_000_000, 40 * 33_333_333)
+    recs = {}
+    for dev in ("cpu", "cuda:0"):
+        if dev == "cpu" and not wp.is_cpu_available():
+            continue
+        cpu_launches = []
+        for name in ("launch", "launch_tiled"):
+            real = getattr(wp, name)
+
+            def spy(kernel, *a, _real=real, _log=cpu_launches, **kw):
+                d = kw.get("device")
+                if d is not None and wp.get_device(d).is_cpu:
+                    _log.append(getattr(kernel, "key", kernel))
+                return _real(kernel, *a, **kw)
+
+            monkeypatch.setattr(wp, name, spy)
+        out = tmp_path / dev.replace(":", "")
+        cfg = PipelineConfig(out=str(out), k=3, batch=8, device=dev, progress=False, features=("fast",))
+        s = Pipeline(cfg).run([(t, wp.array(f, dtype=wp.uint8, device=dev)) for t, f in src], imu)
+        monkeypatch.undo()
+        assert s.frames == 21 and s.error is None, s.error
+        recs[dev] = read(out)[0]
+        if dev != "cpu":
+            assert cpu_launches == [], cpu_launches
+    if "cpu" in recs:
+        for key, v in recs["cpu"].items():
+            assert recs["cuda:0"][key] == pytest.approx(v, rel=1e-12, abs=0) if key.startswith("lam") else \
+                recs["cuda:0"][key] == v, key

@@ -17,7 +17,8 @@ from .imu import (
     read_phone_imu,
     read_xio_imu,
 )
-from .sync import FRAME_REFERENCES, Alignment, align, frame_timestamps_from_csv
+from .nvdec import NvdecSource
+from .sync import FRAME_REFERENCES, Alignment, StreamAligner, align, frame_timestamps_from_csv
 from .synthetic import LABELS, SyntheticScene, SyntheticSource, SyntheticTruth
 from .video import (
     BACKENDS as VIDEO_BACKENDS,
@@ -48,6 +49,7 @@ __all__ = [
     # sync
     "FRAME_REFERENCES",
     "Alignment",
+    "StreamAligner",
     "align",
     "frame_timestamps_from_csv",
     # synthetic
@@ -56,6 +58,7 @@ __all__ = [
     "SyntheticSource",
     "SyntheticTruth",
     # video
+    "NvdecSource",
     "VIDEO_BACKENDS",
     "FrameSource",
     "ImageSequence",

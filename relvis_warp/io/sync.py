@@ -18,6 +18,9 @@ For frame n at IMU time ``t_n`` (:func:`align`):
   frame interval), i.e. interpolation at ``t_n`` or the interval's samples rest on a hole in the log.
 * ``valid = in_range & ~gap``.
 
+:class:`StreamAligner` matches frames one at a time as a stream delivers them, with the same rules (one
+implementation, ``_match``); only the gap threshold differs (the frame's own interval, the median not being known).
+
 No overlap at all (no frame time in the log's range) raises :class:`~relvis_warp.errors.InputError` with both
 time ranges in seconds; a partial overlap warns (:class:`~relvis_warp.errors.RelvisWarning`) with the number of
 frames outside.
@@ -35,7 +38,7 @@ import numpy as np
 from ..errors import InputError, warn
 from .imu import ImuLog, _find_columns, _parse_time, _read_table, expand_axes
 
-__all__ = ["FRAME_REFERENCES", "Alignment", "align", "frame_timestamps_from_csv"]
+__all__ = ["FRAME_REFERENCES", "Alignment", "StreamAligner", "align", "frame_timestamps_from_csv"]
 
 
 @dataclass(eq=False)
@@ -112,6 +115,48 @@ def _s(t_ns) -> str:
     return f"{int(t_ns) / 1e9:.6f}"
 
 
+def _match(t: np.ndarray, data: np.ndarray, tq: np.ndarray, t_before: int):
+    """The one implementation of frame-to-IMU matching (:func:`align` and :class:`StreamAligner` both call it).
+
+    ``tq`` are frame times on the IMU clock (strictly increasing), ``t_before`` the IMU-clock time of the frame
+    before ``tq[0]`` (``tq[0]`` itself for a stream's first frame: an empty interval). Returns ``(values, in_range,
+    start, stop, largest_gap_ns)`` as :class:`Alignment` defines them.
+    """
+    m, n = t.size, tq.size
+    in_range = (tq >= t[0]) & (tq <= t[-1])
+    # linear interpolation at tq (exact at the samples), NaN outside
+    if m == 1:
+        values = np.repeat(data[:1], n, axis=0)
+    else:
+        i = np.clip(np.searchsorted(t, tq, "right") - 1, 0, m - 2)
+        w = ((tq - t[i]).astype(np.float64) / (t[i + 1] - t[i]).astype(np.float64))[:, None]
+        values = (1.0 - w) * data[i] + w * data[i + 1]
+    values[~in_range] = np.nan
+
+    # samples in [t_{n-1}, t_n)
+    before = np.empty_like(tq)
+    before[0] = t_before
+    before[1:] = tq[:-1]
+    stop = np.searchsorted(t, tq, "left").astype(np.int64)
+    start = np.searchsorted(t, before, "left").astype(np.int64)
+
+    # the largest sample interval overlapping [lo, hi] = [t_{n-1}, t_n] clipped to the log
+    largest = np.zeros(n, dtype=np.int64)
+    if m > 1:
+        lo = np.maximum(before, t[0])
+        hi = np.minimum(tq, t[-1])
+        some = hi >= lo
+        if some.any():
+            d = np.diff(t)
+            j_lo = np.clip(np.searchsorted(t, lo[some], "left") - 1, 0, m - 2)
+            j_hi = np.clip(np.searchsorted(t, hi[some], "right") - 1, 0, m - 2)
+            idx = np.empty(2 * j_lo.size, dtype=np.intp)
+            idx[0::2] = j_lo
+            idx[1::2] = j_hi + 1
+            largest[some] = np.maximum.reduceat(np.append(d, 0), idx)[0::2]
+    return values, in_range, start, stop, largest
+
+
 def align(frame_t_ns, imu: ImuLog, *, shift_ns: int = 0, axes: Iterable[str] | str | None = None,
           max_gap_ns: float | None = None) -> Alignment:
     """Match frame timestamps to an IMU log (Kalibr's ``t_imu = t_cam + shift``); see the module docstring.
@@ -162,43 +207,65 @@ def align(frame_t_ns, imu: ImuLog, *, shift_ns: int = 0, axes: Iterable[str] | s
         src = imu.provenance.get("path")
         warn(f"{n - n_in} of {n} frames lie outside the IMU log's time range{f' ({src})' if src else ''}; "
              f"their values are NaN: {where}")
-
-    # linear interpolation at tq (exact at the samples), NaN outside
-    if m == 1:
-        values = np.repeat(data[:1], n, axis=0)
-    else:
-        i = np.clip(np.searchsorted(t, tq, "right") - 1, 0, m - 2)
-        w = ((tq - t[i]).astype(np.float64) / (t[i + 1] - t[i]).astype(np.float64))[:, None]
-        values = (1.0 - w) * data[i] + w * data[i + 1]
-    values[~in_range] = np.nan
-
-    # samples in [t_{n-1}, t_n)
-    stop = np.searchsorted(t, tq, "left").astype(np.int64)
-    start = np.empty_like(stop)
-    start[0] = stop[0]
-    start[1:] = stop[:-1]
-
-    # the largest sample interval overlapping [lo, hi] = [t_{n-1}, t_n] clipped to the log
-    largest = np.zeros(n, dtype=np.int64)
-    if m > 1:
-        lo = np.empty_like(tq)
-        lo[0] = tq[0]
-        lo[1:] = tq[:-1]
-        lo = np.maximum(lo, t[0])
-        hi = np.minimum(tq, t[-1])
-        some = hi >= lo
-        if some.any():
-            d = np.diff(t)
-            j_lo = np.clip(np.searchsorted(t, lo[some], "left") - 1, 0, m - 2)
-            j_hi = np.clip(np.searchsorted(t, hi[some], "right") - 1, 0, m - 2)
-            idx = np.empty(2 * j_lo.size, dtype=np.intp)
-            idx[0::2] = j_lo
-            idx[1::2] = j_hi + 1
-            largest[some] = np.maximum.reduceat(np.append(d, 0), idx)[0::2]
+    values, in_range, start, stop, largest = _match(t, data, tq, tq[0])
     gap = largest > max_gap
-
     return Alignment(frame_t_ns=f, imu_t_ns=tq, shift_ns=shift, axes=names, values=values, start=start,
                      stop=stop, in_range=in_range, largest_gap_ns=largest, max_gap_ns=max_gap, gap=gap)
+
+
+class StreamAligner:
+    """Frame-by-frame alignment for streams whose frame times are known only as frames arrive.
+
+    Each call matches one frame exactly as :func:`align` matches it inside a whole sequence (the same
+    interpolation, interval and gap rules), given the frames before it in this stream. One difference, since the
+    median frame interval of a stream is not known in advance: ``gap`` compares with ``max_gap_ns`` if given,
+    else with the frame's own interval ``t_n - t_{n-1}`` (the first frame is never a gap).
+
+    Args:
+        imu: the log (:class:`~relvis_warp.io.imu.ImuLog`).
+        axes: axis or sensor names (:meth:`ImuLog.stack`); None: every axis of the log.
+        shift_ns: ``t_imu = t_cam + shift_ns``.
+        max_gap_ns: > 0, or None (see above).
+    Raises:
+        InputError: bad arguments, unknown axes, an empty log.
+    """
+
+    def __init__(self, imu: ImuLog, axes: Iterable[str] | str | None = None, *, shift_ns: int = 0,
+                 max_gap_ns: float | None = None):
+        if not isinstance(imu, ImuLog):
+            raise InputError(f"imu must be an ImuLog (see relvis_warp.io.read_imu), got {type(imu).__name__}")
+        if isinstance(shift_ns, (bool, np.bool_)) or not isinstance(shift_ns, (int, np.integer)):
+            raise InputError("shift_ns must be an integer number of nanoseconds", value=shift_ns)
+        if max_gap_ns is not None and not float(max_gap_ns) > 0:
+            raise InputError("max_gap_ns must be > 0", value=max_gap_ns)
+        if imu.t_ns.size == 0:
+            raise InputError("the IMU log is empty", path=imu.provenance.get("path"))
+        self.axes = expand_axes(imu.axes if axes is None else axes)
+        self.shift_ns = int(shift_ns)
+        self.max_gap_ns = None if max_gap_ns is None else float(max_gap_ns)
+        self._t = imu.t_ns
+        self._data = imu.stack(self.axes)
+        self._prev: int | None = None
+        #: the log's time range on the IMU clock, ns
+        self.t0_ns, self.t1_ns = int(self._t[0]), int(self._t[-1])
+
+    def reset(self) -> None:
+        """Start a new stream (the next frame is a first frame)."""
+        self._prev = None
+
+    def __call__(self, t_cam_ns: int) -> tuple[np.ndarray, bool, int, bool]:
+        """Match the next frame (camera-clock ns, later than the last): ``(values (A,), in_range, samples in
+        [t_{n-1}, t_n), gap)``; values are NaN outside the log's range."""
+        tq = int(t_cam_ns) + self.shift_ns
+        if self._prev is not None and tq <= self._prev:
+            raise InputError(f"frame times must strictly increase: {tq - self.shift_ns} ns after "
+                             f"{self._prev - self.shift_ns} ns")
+        before = tq if self._prev is None else self._prev
+        values, in_range, start, stop, largest = _match(self._t, self._data, np.array([tq], np.int64), before)
+        limit = self.max_gap_ns if self.max_gap_ns is not None else (
+            float(tq - self._prev) if self._prev is not None else float("inf"))
+        self._prev = tq
+        return values[0], bool(in_range[0]), int(stop[0] - start[0]), bool(largest[0] > limit)
 
 
 FRAME_REFERENCES = ("start", "exposure_mid", "frame_mid")
