@@ -2,9 +2,13 @@
 
 The public API. Shapes, units and the conventions each function follows are in its docstring and
 in docs/equations.md (equation -> function -> test).
+
+Importing the package makes Warp quiet (no start-up banner or module-load lines) unless Warp was configured
+first; see ``relvis_warp._arrays`` for the rule and the ways to keep Warp's output.
 """
 
-from ._arrays import default_device, to_numpy
+# first: importing _arrays sets Warp's log level before any other module can start Warp
+from ._arrays import default_device, to_numpy  # isort: skip
 from .camera import intrinsics, intrinsics_from_pixels, project_points, projection, projection4d, sensor_projection
 from .fast import FastDetector, default_capacity, fast
 from .frames import (

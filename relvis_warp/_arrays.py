@@ -13,12 +13,29 @@ Rules
   :func:`default_device` when all arguments are host data. Device-resident arguments on different
   devices, or on another device than an explicit ``device``, raise ``ValueError``; host data is copied
   to the device.
-* Floating dtype: the first array argument (the *primary*) decides float32 or float64. Host arguments
-  of the other float dtype and Python numbers are cast to it; device arguments must match it.
-  Integer or boolean arrays raise ``TypeError``.
+* ``device`` is a name (``"cpu"``, ``"cuda:0"``, ``"cuda"``), a ``wp.Device`` or a ``torch.device``
+  (:func:`get_device`, the one resolver).
+* Floating dtype: the first array argument (the *primary*) decides float32 or float64; an integer
+  primary leaves it to the first float array, and with none it is float64. Host arguments of the other
+  float dtype and Python numbers are cast to it; device arguments must match it.
+* Host (NumPy) data in a non-native byte order (``>f8`` on x86) is byte-swapped to native. Host integer
+  arrays given to a float function are cast to the computation dtype when that is exact for every value:
+  |v| <= 2**53 for float64 (int8/16/32 and uint8/16/32 always), |v| <= 2**24 for float32; a larger value
+  raises ``TypeError`` naming the dtype, and so do boolean arrays and integer device arrays (device arrays
+  are not converted).
+* torch tensors that require grad raise :class:`~relvis_warp.errors.NotDifferentiableError` while autograd
+  is recording: the kernels are not differentiable, and a silently detached result would lose the graph.
 * The result has the kind of the primary argument: NumPy in, NumPy out; ``wp.array`` in,
   ``wp.array`` out on the same device (vector-typed if the primary was vector-typed); torch in,
-  torch out; another DLPack producer gets its own module's ``from_dlpack``.
+  torch out; JAX in, JAX out (``jax.dlpack``, same device; in JAX's default 32-bit mode JAX itself turns
+  int64 and float64 results into int32 and float32); another DLPack producer gets its own module's
+  ``from_dlpack``. ``out=`` must be writable in place: a JAX array or a non-native-order NumPy array raises
+  ``TypeError``.
+* Warp is initialised on first use (:func:`init`), not at import. Importing relvis_warp makes Warp quiet
+  (log level WARNING: no start-up banner, no module-load lines, and the native "no CUDA driver" notice of
+  ``wp.init`` is dropped) unless Warp was configured first: already initialised, ``wp.config.log_level``
+  changed from its default, or ``RELVIS_WARP_QUIET=0`` in the environment. Setting ``wp.config.log_level``
+  after importing relvis_warp and before its first call also keeps Warp's output.
 * Leading (batch) dimensions broadcast like NumPy. Kernels see every operand as a 4-D array view
   whose broadcast dimensions have stride 0, after merging dimensions that are contiguous in every
   operand, so one kernel serves any batch rank that merges to four dimensions or fewer.
@@ -26,13 +43,19 @@ Rules
 
 from __future__ import annotations
 
+import os
+import re
 import sys
+import tempfile
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import warp as wp
+
+from .errors import NotDifferentiableError
 
 FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _WP_SCALARS = {
@@ -54,21 +77,141 @@ def wp_scalar(dtype) -> type:
     return _WP_SCALARS[np.dtype(dtype)]
 
 
-def default_device() -> str:
-    """``"cuda:0"`` when a CUDA device is present, else ``"cpu"``."""
-    wp.init()
-    return "cuda:0" if wp.is_cuda_available() else "cpu"
+# -- Warp start-up ---------------------------------------------------------------------------------------------
+
+_INIT_LOCK = threading.Lock()
+_READY = False
+#: the log level relvis_warp set at import (None: it left Warp's configuration alone)
+_QUIET_LEVEL: int | None = None
+_DRIVER_NOTICE = re.compile(r"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver")
 
 
-def get_device(device) -> wp.context.Device:
-    """Resolve a device name (or ``None``: :func:`default_device`) to a Warp device, or raise ``ValueError``."""
-    wp.init()
-    if device is None:
-        device = default_device()
+def _warp_runtime():
+    """Warp's runtime object, or None before ``wp.init`` (its module moved to ``warp._src`` in Warp 1.10)."""
+    for name in ("warp._src.context", "warp.context"):
+        mod = sys.modules.get(name)
+        if mod is not None and hasattr(mod, "runtime"):
+            return mod.runtime
+    return None
+
+
+def _quiet_warp_by_default() -> None:
+    """At import: Warp's banner and per-module load lines are not relvis_warp's output, unless the user asked."""
+    global _QUIET_LEVEL
+    if os.environ.get("RELVIS_WARP_QUIET", "").strip().lower() in ("0", "false", "no", "off"):
+        return
+    if _warp_runtime() is not None:  # initialised by the user (or another library): their settings stand
+        return
+    cfg = wp.config
+    if hasattr(cfg, "log_level"):
+        if cfg.log_level != getattr(wp, "LOG_INFO", 20):  # the user chose a level before importing us
+            return
+        cfg.log_level = _QUIET_LEVEL = getattr(wp, "LOG_WARNING", 30)
+    elif hasattr(cfg, "quiet") and not cfg.quiet:  # Warp before log levels
+        cfg.quiet = True
+        _QUIET_LEVEL = -1
+
+
+def _still_quiet() -> bool:
+    cfg = wp.config
+    if _QUIET_LEVEL is None:
+        return False
+    return cfg.quiet if _QUIET_LEVEL == -1 else cfg.log_level == _QUIET_LEVEL
+
+
+def _init_without_driver_notice() -> None:
+    """``wp.init`` with its native "no CUDA driver" line (printed from C to fd 2) dropped; other output is kept."""
     try:
-        return wp.get_device(device)
-    except (RuntimeError, ValueError, TypeError):
-        raise ValueError(f"device: unknown or unavailable device {device!r} (have {wp.get_devices()})") from None
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):  # no fd 2 (embedded or GUI interpreters)
+        wp.init()
+        return
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                wp.init()
+            finally:
+                try:
+                    sys.stderr.flush()
+                finally:
+                    os.dup2(saved, 2)
+                    os.close(saved)
+        finally:
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+            rest = "".join(ln for ln in text.splitlines(keepends=True) if not _DRIVER_NOTICE.search(ln))
+            if rest:
+                sys.stderr.write(rest)
+
+
+def init() -> None:
+    """Initialise Warp once (quietly where :func:`_quiet_warp_by_default` applied); cheap after the first call.
+
+    Every entry point that converts arrays calls this first: ``wp.from_torch`` and friends need the runtime.
+    """
+    global _READY
+    if _READY:
+        return
+    with _INIT_LOCK:
+        if _READY:
+            return
+        if _warp_runtime() is None and _still_quiet():
+            _init_without_driver_notice()
+        else:
+            wp.init()
+        _READY = True
+
+
+_quiet_warp_by_default()
+
+
+# -- devices ---------------------------------------------------------------------------------------------------
+
+def default_device() -> str:
+    """The device used when no argument is device-resident and ``device=None``: Warp's current default device.
+
+    That is the device set with ``wp.ScopedDevice`` (inside its ``with`` block) or ``wp.set_device`` when the
+    user set one; else Warp's initial choice: CUDA when present (``cuda:0``, or the device whose CUDA context was
+    current when Warp initialised), else ``"cpu"``. Returned as Warp's alias, e.g. ``"cuda:0"``.
+    """
+    init()
+    return str(wp.get_device().alias)
+
+
+def _device_ident(device):
+    """A Warp device identifier for ``device``: Warp devices and names as they are, ``torch.device`` mapped."""
+    t = type(device)
+    if t.__module__.split(".")[0] != "torch" or t.__name__ != "device":
+        return device
+    if device.type == "cpu":
+        return "cpu"
+    if device.type == "cuda":
+        index = device.index
+        if index is None:  # torch's "cuda" means its current CUDA device
+            import torch
+
+            index = torch.cuda.current_device() if torch.cuda.is_available() else 0
+        return f"cuda:{index}"
+    raise ValueError(f"device: torch device {str(device)!r} has no Warp equivalent (use 'cpu' or 'cuda:N')")
+
+
+def get_device(device) -> wp.Device:
+    """Resolve a device to a Warp device, or raise ``ValueError`` naming it.
+
+    ``device``: ``None`` (:func:`default_device`), a name (``"cpu"``, ``"cuda:0"``, ``"cuda"``: Warp's current
+    CUDA device), a ``wp.Device``, or a ``torch.device`` (``torch.device("cuda")`` is torch's current CUDA device).
+    """
+    init()
+    if device is None:
+        return wp.get_device()
+    ident = _device_ident(device)
+    try:
+        return wp.get_device(ident)
+    except (RuntimeError, ValueError, TypeError, AttributeError):
+        have = [str(d) for d in wp.get_devices()]
+        raise ValueError(f"device: unknown or unavailable device {device!r} (have {have})") from None
 
 
 def vec_type(inner: tuple[int, ...], scalar) -> type:
@@ -89,7 +232,7 @@ def vec_type(inner: tuple[int, ...], scalar) -> type:
 class _Arg:
     name: str
     value: Any
-    kind: str  # python | numpy | warp | torch | dlpack
+    kind: str  # python | numpy | warp | torch | jax | dlpack
     shape: tuple[int, ...]
     dtype: np.dtype
     host: np.ndarray | None = None  # host data (numpy / python) not yet placed on a device
@@ -99,6 +242,7 @@ class _Arg:
     module: str | None = None  # producer module, for dlpack return
     inner: tuple[int, ...] = field(default_factory=tuple)
     strides: tuple[int, ...] | None = None  # byte strides of ``shape`` (dev may be a flat copy: Warp has <= 4 dims)
+    keep_int: bool = False  # an integer argument that stays integer (allow_int); others are cast to the float dtype
 
     @property
     def batch(self) -> tuple[int, ...]:
@@ -126,33 +270,74 @@ def _np_dtype_of_wp(a: wp.array) -> np.dtype:
     return np.dtype(wp.dtype_to_numpy(a.dtype))
 
 
+#: the largest integer magnitude each float dtype holds exactly, with every integer below it
+_EXACT_INT = {np.dtype(np.float32): 2**24, np.dtype(np.float64): 2**53}
+
+
+def check_exact_int(name: str, host: np.ndarray, dtype) -> None:
+    """Raise ``TypeError`` unless every value of the integer array ``host`` converts exactly to float ``dtype``."""
+    dt = np.dtype(dtype)
+    lim = _EXACT_INT[dt]
+    info = np.iinfo(host.dtype)
+    if info.max <= lim and info.min >= -lim or host.size == 0:
+        return
+    lo, hi = int(host.min()), int(host.max())  # min/max, not abs: abs(int64 min) overflows
+    if hi > lim or lo < -lim:
+        bad = hi if hi > lim else lo
+        raise TypeError(f"{name}: {host.dtype} value {bad} does not convert exactly to {dt} (|value| <= 2**"
+                        f"{lim.bit_length() - 1} does); cast it yourself if the rounding is intended")
+
+
+def _device_0d(value):
+    """Warp cannot wrap a 0-d device array: its one-element reshape (a view for torch and CuPy)."""
+    shape = getattr(value, "shape", None)
+    if shape is not None and tuple(shape) == () and hasattr(value, "reshape"):
+        return value.reshape(1), True
+    return value, False
+
+
 def read_arg(name: str, value, inner: Sequence[int | None] = (), *, allow_int: bool = False) -> _Arg:
     """Classify one argument and check its inner (trailing) dimensions; nothing is copied yet.
 
-    ``inner`` lists the required trailing dimensions, ``None`` for any size.
+    ``inner`` lists the required trailing dimensions, ``None`` for any size. With ``allow_int`` an integer
+    array keeps its dtype; without it, a host integer array is accepted when float64 holds its values exactly
+    (the computation dtype is checked again in :class:`Call`), and an integer device array is refused.
     """
     if value is None:
         raise TypeError(f"{name}: expected an array, got None")
+    init()  # wp.from_torch / from_dlpack need Warp's runtime
     mod = type(value).__module__.split(".")[0]
     if isinstance(value, wp.array):
         dev, vec = _scalar_view(value)
         arg = _Arg(name, value, "warp", tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev, device=str(dev.device),
                    vec_typed=vec)
     elif isinstance(value, np.ndarray):
-        arg = _Arg(name, value, "numpy", value.shape, value.dtype, host=value)
+        host = value if value.dtype.isnative else value.astype(value.dtype.newbyteorder("="))
+        arg = _Arg(name, value, "numpy", value.shape, host.dtype, host=host)
     elif mod == "torch":
-        dev = wp.from_torch(value.detach() if value.requires_grad else value)
-        dev, _ = _scalar_view(dev)
-        arg = _Arg(name, value, "torch", tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev, device=str(dev.device),
-                   module="torch")
+        if value.requires_grad:
+            import torch
+
+            if torch.is_grad_enabled():
+                raise NotDifferentiableError(
+                    f"{name} requires grad; relvis_warp functions are not differentiable yet: pass {name}.detach() "
+                    f"(or call under torch.no_grad())")
+            value = value.detach()
+        src, zero_d = _device_0d(value)
+        dev, _ = _scalar_view(wp.from_torch(src))
+        arg = _Arg(name, value, "torch", () if zero_d else tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev,
+                   device=str(dev.device), module="torch")
     elif hasattr(value, "__dlpack__"):
-        dev, _ = _scalar_view(wp.from_dlpack(value))
-        arg = _Arg(name, value, "dlpack", tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev, device=str(dev.device),
-                   module=mod)
+        src, zero_d = _device_0d(value)
+        dev, _ = _scalar_view(wp.from_dlpack(src))
+        kind = "jax" if mod in ("jax", "jaxlib") else "dlpack"
+        arg = _Arg(name, value, kind, () if zero_d else tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev,
+                   device=str(dev.device), module="jax" if kind == "jax" else mod)
     elif hasattr(value, "__cuda_array_interface__"):
-        dev, _ = _scalar_view(wp.array(value, copy=False))
-        arg = _Arg(name, value, "dlpack", tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev, device=str(dev.device),
-                   module=mod)
+        src, zero_d = _device_0d(value)
+        dev, _ = _scalar_view(wp.array(src, copy=False))
+        arg = _Arg(name, value, "dlpack", () if zero_d else tuple(dev.shape), _np_dtype_of_wp(dev), dev=dev,
+                   device=str(dev.device), module=mod)
     else:
         try:
             host = np.asarray(value)
@@ -162,8 +347,14 @@ def read_arg(name: str, value, inner: Sequence[int | None] = (), *, allow_int: b
             raise TypeError(f"{name}: expected numbers, got {type(value).__name__} of dtype {host.dtype}")
         arg = _Arg(name, value, "python", host.shape, host.dtype, host=host)
 
-    if arg.dtype.kind not in "f" and not (allow_int and arg.dtype.kind in "iu") and arg.kind != "python":
-        raise TypeError(f"{name}: expected a float32 or float64 array, got dtype {arg.dtype}")
+    if arg.kind != "python" and arg.dtype.kind != "f":
+        if arg.dtype.kind in "iu" and allow_int:
+            arg.keep_int = True
+        elif arg.dtype.kind in "iu" and arg.host is not None:
+            check_exact_int(name, arg.host, np.float64)
+        else:
+            where = " (device arrays are not converted)" if arg.dev is not None and arg.dtype.kind in "iu" else ""
+            raise TypeError(f"{name}: expected a float32 or float64 array, got dtype {arg.dtype}{where}")
     if arg.dtype.kind == "f" and arg.dtype not in FLOAT_DTYPES:
         raise TypeError(f"{name}: expected float32 or float64, got {arg.dtype}")
     n = len(inner)
@@ -203,7 +394,7 @@ def _coalesce(batch: tuple[int, ...], strides: list[tuple[int, ...]]) -> tuple[t
     return tuple(shape), [tuple(s) for s in st]
 
 
-def resolve_device(device, args) -> wp.context.Device:
+def resolve_device(device, args) -> wp.Device:
     """The launch device for ``args`` (see the module rules), or ``ValueError`` naming the arguments."""
     resident = [(a.name, a.device) for a in args if a.device is not None]
     if device is None:
@@ -273,7 +464,7 @@ class Image:
         n = int(np.prod(shape))
         dt = np.dtype(dtype)
         if out is not None:
-            o = read_arg("out", out, (), allow_int=True)
+            o = read_out("out", out)
             if tuple(o.shape) != tuple(shape):
                 raise ValueError(f"out: expected shape {tuple(shape)}, got {tuple(o.shape)}")
             if o.dtype != dt:
@@ -312,8 +503,27 @@ class Image:
             return shaped
         if self.kind == "torch":
             return wp.to_torch(shaped)
+        if self.kind == "jax":
+            return _to_jax(shaped)
         mod = sys.modules.get(self.arg.module or "")
         return mod.from_dlpack(shaped) if mod is not None and hasattr(mod, "from_dlpack") else shaped
+
+
+def read_out(name: str, out) -> _Arg:
+    """Read an ``out=`` argument: like :func:`read_arg`, but it must be written in place, so no copies."""
+    if isinstance(out, np.ndarray) and not out.dtype.isnative:
+        raise TypeError(f"{name}: byte order of dtype {out.dtype.str!r} is not native; pass a native-order array")
+    o = read_arg(name, out, (), allow_int=True)
+    if o.kind == "jax":
+        raise TypeError(f"{name}: JAX arrays are immutable and cannot be written in place; leave out=None")
+    return o
+
+
+def _to_jax(dev: wp.array):
+    """A Warp array as a JAX array on the same device, without a copy (JAX's DLPack import)."""
+    import jax.dlpack
+
+    return jax.dlpack.from_dlpack(dev)
 
 
 def row_launch(kernel, n: int, row: int, inputs, device) -> None:
@@ -346,7 +556,7 @@ class Call:
 
     def __init__(self, device, args: dict[str, tuple[Any, Sequence[int | None]]], *, dtype=None, allow_int=(),
                  primary: str | None = None):
-        wp.init()
+        init()
         self.args: dict[str, _Arg] = {
             k: read_arg(k, v, inner, allow_int=k in allow_int) for k, (v, inner) in args.items()
         }
@@ -363,7 +573,7 @@ class Call:
         self._views: dict[str, wp.array] = {}
 
     # -- resolution -------------------------------------------------------------------------------
-    def _resolve_device(self, device) -> wp.context.Device:
+    def _resolve_device(self, device) -> wp.Device:
         return resolve_device(device, self.args.values())
 
     def _resolve_dtype(self, dtype) -> np.dtype:
@@ -372,6 +582,7 @@ class Call:
         elif self.primary.kind != "python" and self.primary.dtype.kind == "f":
             dt = self.primary.dtype
         else:
+            # an integer or Python-number primary: the first float array fixes the dtype, else float64
             floats = [a.dtype for a in self.args.values() if a.kind != "python" and a.dtype.kind == "f"]
             dt = floats[0] if floats else np.dtype(np.float64)
         if dt not in FLOAT_DTYPES:
@@ -379,7 +590,9 @@ class Call:
         return dt
 
     def _place(self, a: _Arg):
-        want = a.dtype if a.dtype.kind in "iu" and a.kind != "python" else self.dtype
+        want = a.dtype if a.keep_int else self.dtype
+        if a.kind == "numpy" and a.dtype.kind in "iu" and not a.keep_int:
+            check_exact_int(a.name, a.host, want)
         if a.dev is not None:
             if a.dtype != want:
                 raise TypeError(f"{a.name}: dtype {a.dtype} does not match {want} of {self.primary.name} "
@@ -476,7 +689,7 @@ class Call:
         shape = batch + inner
         el = vec_type(inner, wp_scalar(dt))
         if out is not None:
-            o = read_arg(name, out, (), allow_int=True)
+            o = read_out(name, out)
             if o.shape != shape:
                 raise ValueError(f"{name}: expected shape {shape}, got {o.shape}")
             if o.dtype != dt:
@@ -591,6 +804,8 @@ def _returner(p: _Arg, dev: wp.array, shape, inner, el):
         return lambda: dev  # 0-d: a one-element array
     if p.kind == "torch":
         return lambda: wp.to_torch(dev).reshape(-1)[:size].reshape(shape)
+    if p.kind == "jax":
+        return lambda: _to_jax(dev).reshape(-1)[:size].reshape(shape)
     mod = sys.modules.get(p.module or "")
     if mod is not None and hasattr(mod, "from_dlpack"):
         return lambda: mod.from_dlpack(dev).reshape(-1)[:size].reshape(shape)
@@ -638,5 +853,7 @@ def to_numpy(x) -> np.ndarray:
         return x
     if isinstance(x, wp.array):
         return _scalar_view(x)[0].numpy()
+    if type(x).__module__.split(".")[0] == "torch" and getattr(x, "requires_grad", False):
+        x = x.detach()  # reading values back is not a computation: no graph to lose
     a = read_arg("x", x, allow_int=True)
-    return a.host if a.host is not None else a.dev.numpy()
+    return a.host if a.host is not None else a.dev.numpy().reshape(a.shape)

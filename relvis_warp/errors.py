@@ -6,6 +6,8 @@
   The parts are kept as attributes (``path``, ``line``, ``column``, ``value``, ``problem``) for callers such as
   the CLI that want to format them themselves.
 * :class:`SourceError` (an :class:`InputError`) is media that cannot be opened or decoded.
+* :class:`NotDifferentiableError` (also a ``TypeError``): a torch tensor that requires grad, given to a kernel that
+  has no backward pass.
 * :class:`RelvisWarning` is a documented repair of the input (rows dropped, rows sorted, frames outside the
   IMU's range, ...), issued through :func:`warn`. ``warnings.simplefilter("error", RelvisWarning)`` makes
   repairs fatal.
@@ -17,7 +19,7 @@ import os
 import sys
 import warnings
 
-__all__ = ["InputError", "RelvisError", "RelvisWarning", "SourceError", "warn"]
+__all__ = ["InputError", "NotDifferentiableError", "RelvisError", "RelvisWarning", "SourceError", "warn"]
 
 
 class RelvisError(Exception):
@@ -78,3 +80,8 @@ def warn(message: str, category: type[Warning] = RelvisWarning) -> None:
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR + os.sep):
         frame, level = frame.f_back, level + 1
     warnings.warn(" ".join(str(message).split("\n")), category, stacklevel=level)
+
+
+class NotDifferentiableError(RelvisError, TypeError):
+    """A torch tensor that requires grad was passed while autograd records: the kernels have no backward pass,
+    so the result would silently leave the graph. Pass ``x.detach()`` (or call under ``torch.no_grad()``)."""

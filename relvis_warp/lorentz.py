@@ -1,15 +1,16 @@
 """Lorentz factors, rapidities and boosts (Eq. 3-10), batched over leading dimensions.
 
 Conventions (CONVENTIONS.md, docs/equations.md): c = 1, four-vectors ``[zeta, x, y, z]`` with
-zeta = c t in metres, metric (+,-,-,-), velocities beta = v/c as ``(..., 3)``. Boosts are
+zeta = c t in metres, metric (+,-,-,-), velocities beta = v/c as ``(..., 3)`` (:func:`lorentz_factor` and
+:func:`rapidity` also take one speed: a Python number or a 0-d array). Boosts are
 *passive* (the paper's tau_Gamma, Eq. 8: coordinates seen from a frame moving with velocity beta);
 ``active=True`` gives the active boost, which equals the passive boost by -beta.
 
-Every function takes ``device`` ("cpu", "cuda:0", or None: see :func:`relvis_warp.default_device`)
-and ``check``: with ``check=True`` (default) an invalid velocity (|beta| >= 1, NaN or inf) raises
-``ValueError`` naming the number of invalid entries and the first index. ``check=False`` is the
-graph-safe path: no host sync, invalid entries give NaN, and ``return_valid=True`` returns a uint8
-validity mask alongside.
+Every function takes ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.device``, or None: see
+:func:`relvis_warp.default_device`) and ``check``: with ``check=True`` (default) an invalid velocity
+(|beta| >= 1, NaN or inf) raises ``ValueError`` naming the number of invalid entries and the first
+index. ``check=False`` is the graph-safe path: no host sync, invalid entries give NaN, and
+``return_valid=True`` returns a uint8 validity mask alongside.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ._arrays import Call, wp_scalar
+from ._arrays import Call, contiguous_view, vec_type, wp_scalar
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _k
 
@@ -95,34 +96,60 @@ def _checked(call: Call, name: str, check: bool, speed: bool = False) -> None:
         raise_if_invalid(call, name, kern, _INVALID)
 
 
+def _is_speed(beta) -> bool:
+    """A Python number or a 0-d array: one speed |beta| along any axis (a velocity is ``(..., 3)``)."""
+    if isinstance(beta, bool):
+        return False
+    if isinstance(beta, (int, float, np.integer, np.floating)):
+        return True
+    shape = getattr(beta, "shape", None)
+    return shape is not None and not isinstance(beta, wp.array) and tuple(shape) == ()
+
+
+def _of_velocity(kernel_name: str, beta, check: bool, return_valid: bool, out, device):
+    """Launch a velocity -> scalar kernel (Gamma, rapidity) on velocities ``(..., 3)`` or on one speed."""
+    if not _is_speed(beta):
+        call = Call(device, {"beta": (beta, (3,))})
+        _checked(call, "beta", check)
+        res = call.output((), out=out)
+        call.launch(getattr(_kern(call), kernel_name), [call.view("beta"), res.view])
+        return _finish(call, res, "beta", return_valid)
+    call = Call(device, {"beta": (beta, ())})
+    _checked(call, "beta", check, speed=True)
+    res = call.output((), out=out)
+    # the speed as the velocity (b, 0, 0), copied on the device: the same kernel (and digits) as a vector
+    T = wp_scalar(call.dtype)
+    vel = wp.zeros(3, dtype=T, device=call.device)
+    wp.copy(vel, call.args["beta"].dev, 0, 0, 1)
+    view = contiguous_view(vel, (1, 1, 1, 1), vec_type((3,), T), call.device)
+    call.launch(getattr(_kern(call), kernel_name), [view, res.view])
+    return _finish(call, res, "beta", return_valid, speed=True)
+
+
 def lorentz_factor(beta, *, check: bool = True, return_valid: bool = False, out=None, device=None):
     """Lorentz factor Gamma = 1 / sqrt(1 - |beta|^2) (Eq. 3), computed as 1 / sqrt((1-|b|)(1+|b|)).
 
     Args:
-        beta: velocities v/c, shape ``(..., 3)``, float32 or float64.
+        beta: velocities v/c, shape ``(..., 3)``, float32 or float64; or one speed: a Python number or a 0-d
+            array (NumPy, torch, JAX), read as a speed along any axis, so ``lorentz_factor(0.6) == 1.25`` and
+            the sign does not matter. A 1-d array is always a velocity (shape ``(3,)``), never a list of speeds:
+            for speeds ``s`` along x use ``boost_matrix(s, axis="x")[..., 0, 0]`` or stack ``(s, 0, 0)``.
     Returns:
-        Gamma, shape ``(...)``, >= 1 (NaN for invalid entries when ``check=False``).
+        Gamma, shape ``(...)`` (``()`` for a speed), >= 1 (NaN for invalid entries when ``check=False``).
     """
-    call = Call(device, {"beta": (beta, (3,))})
-    _checked(call, "beta", check)
-    res = call.output((), out=out)
-    call.launch(_kern(call).lorentz_factor, [call.view("beta"), res.view])
-    return _finish(call, res, "beta", return_valid)
+    return _of_velocity("lorentz_factor", beta, check, return_valid, out, device)
 
 
 def rapidity(beta, *, check: bool = True, return_valid: bool = False, out=None, device=None):
     """Rapidity chi = artanh(|beta|) (Eq. 9-10): cosh(chi) = Gamma and sinh(chi) = Gamma |beta|.
 
     Args:
-        beta: velocities v/c, shape ``(..., 3)``.
+        beta: velocities v/c, shape ``(..., 3)``; or one speed (a Python number or a 0-d array, as in
+            :func:`lorentz_factor`): ``rapidity(-0.6) == rapidity(0.6) == artanh(0.6)``.
     Returns:
-        chi >= 0, shape ``(...)``.
+        chi >= 0, shape ``(...)`` (``()`` for a speed).
     """
-    call = Call(device, {"beta": (beta, (3,))})
-    _checked(call, "beta", check)
-    res = call.output((), out=out)
-    call.launch(_kern(call).rapidity, [call.view("beta"), res.view])
-    return _finish(call, res, "beta", return_valid)
+    return _of_velocity("rapidity", beta, check, return_valid, out, device)
 
 
 def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, return_valid: bool = False,

@@ -199,18 +199,22 @@ def test_intrinsics_from_pixels_rejects(device, name):
         cam.intrinsics_from_pixels(**pix, device=device)
 
 
-@pytest.mark.parametrize("dt", [np.int32, np.int64, np.bool_])
-def test_integer_arrays_raise_type_error(dt):
+def test_bool_arrays_raise_type_error():
+    dt = np.bool_
     with pytest.raises(TypeError, match="F: expected a float32 or float64 array"):
         cam.intrinsics(np.ones(2, dt), 1e-6, 1e-6, 0.0, 0.0, device="cpu")
-    with pytest.raises(TypeError, match="fy: expected a float32 or float64 array"):
-        cam.intrinsics_from_pixels(1000.0, np.ones(2, dt), 0.0, 0.0, device="cpu")
     with pytest.raises(TypeError, match="R: expected a float32 or float64 array"):
         cam.projection(np.eye(3), np.eye(3, dtype=dt), np.zeros(3), device="cpu")
-    with pytest.raises(TypeError, match="X: expected a float32 or float64 array"):
-        cam.project_points(np.ones((3, 4)), np.ones((2, 3), dt), device="cpu")
-    with pytest.raises(TypeError, match="s: expected a float32 or float64 array"):
-        cam.sensor_projection(np.eye(3), np.ones(4, dt), device="cpu")
+
+
+@pytest.mark.parametrize("dt", [np.int32, np.int64])
+def test_integer_arrays_cast_exactly(dt):
+    """Integers convert exactly to float64: the same results as the float input."""
+    a = cam.intrinsics_from_pixels(1000.0, np.full(2, 900, dt), 0.0, 0.0, device="cpu")
+    b = cam.intrinsics_from_pixels(1000.0, np.full(2, 900.0), 0.0, 0.0, device="cpu")
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(TypeError, match="does not convert exactly"):
+        cam.intrinsics_from_pixels(1000.0, np.full(2, 2**53 + 1, np.int64), 0.0, 0.0, device="cpu")
 
 
 def test_python_ints_are_numbers(device):

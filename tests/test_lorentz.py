@@ -448,12 +448,122 @@ def test_batches_that_do_not_broadcast():
         rv.boost(np.zeros((5, 4)), np.zeros((3, 3)), device="cpu")
 
 
-@pytest.mark.parametrize("dt", [np.int32, np.int64, np.bool_])
-def test_integer_arrays_raise_type_error(dt):
-    with pytest.raises(TypeError, match="beta: expected a float32 or float64 array"):
+@pytest.mark.parametrize("dt", [np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint16, np.uint32])
+def test_integer_host_arrays_cast_when_exact(device, dt):
+    """Integers compute in float64 (exact for these values) unless a float argument fixes the dtype."""
+    x = np.array([[3, 1, 0, 2], [5, 0, 1, 1]], dt)
+    y = rv.boost(x, [0.6, 0, 0], device=device)
+    assert y.dtype == np.float64
+    np.testing.assert_array_equal(y, rv.boost(x.astype(np.float64), [0.6, 0, 0], device=device))
+    y32 = rv.boost(x, np.array([0.6, 0, 0], np.float32), device=device)
+    assert y32.dtype == np.float32
+    np.testing.assert_array_equal(y32, rv.boost(x.astype(np.float32), np.array([0.6, 0, 0], np.float32),
+                                                device=device))
+    assert rv.lorentz_factor(np.zeros((2, 3), dt), device=device).tolist() == [1.0, 1.0]
+
+
+def test_lossy_integer_casts_raise_type_error():
+    big = np.array([[2**53 + 1, 0, 0, 0]], np.int64)
+    with pytest.raises(TypeError, match=r"x: int64 value 9007199254740993 does not convert exactly to float64 "
+                                        r"\(\|value\| <= 2\*\*53 does\)"):
+        rv.boost(big, [0.1, 0, 0], device="cpu")
+    with pytest.raises(TypeError, match="x: int64 value -9007199254740993 does not convert exactly"):
+        rv.boost(-big, [0.1, 0, 0], device="cpu")
+    np.testing.assert_array_equal(rv.boost(big - 1, [0, 0, 0], device="cpu"), (big - 1).astype(np.float64))
+    # float32 from the other argument: 2**24 + 1 is the first integer float32 rounds
+    x32 = np.zeros((1, 4), np.float32)
+    with pytest.raises(TypeError, match=r"a: int32 value 16777217 does not convert exactly to float32"):
+        rv.transform(x32, np.eye(4, dtype=np.float32), np.array([2**24 + 1, 0, 0, 0], np.int32), device="cpu")
+    y = rv.transform(x32, np.eye(4, dtype=np.float32), np.array([-(2**24), 0, 0, 0], np.int32), device="cpu")
+    assert y.dtype == np.float32 and float(y[0, 0]) == -(2.0**24)
+
+
+@pytest.mark.parametrize("dt", [np.bool_, np.complex128, np.float16])
+def test_other_dtypes_raise_type_error(dt):
+    with pytest.raises(TypeError, match=rf"beta: expected .*float32 or float64.*{np.dtype(dt).name}"):
         rv.lorentz_factor(np.zeros((2, 3), dt), device="cpu")
-    with pytest.raises(TypeError, match="x: expected a float32 or float64 array"):
-        rv.boost(np.zeros((2, 4), dt), np.zeros((2, 3)), device="cpu")
+
+
+def test_integer_device_arrays_raise_type_error(device):
+    x = wp.zeros((2, 4), dtype=wp.int32, device=device)
+    with pytest.raises(TypeError, match=r"x: expected a float32 or float64 array, got dtype int32 "
+                                        r"\(device arrays are not converted\)"):
+        rv.boost(x, [0.1, 0, 0])
+
+
+@pytest.mark.parametrize("order", [">", "<"])
+def test_byte_order(device, dtype, order, rng):
+    """Non-native NumPy byte orders are swapped to native (on x86 ">" is the swapped one); results are native."""
+    beta = random_beta(rng, 5).astype(np.dtype(dtype).newbyteorder(order))
+    x = rng.normal(size=(5, 4)).astype(np.dtype(dtype).newbyteorder(order))
+    y = rv.boost(x, beta, device=device)
+    assert y.dtype == np.dtype(dtype) and y.dtype.isnative
+    np.testing.assert_array_equal(y, rv.boost(x.astype(dtype), beta.astype(dtype), device=device))
+    np.testing.assert_array_equal(rv.lorentz_factor(beta, device=device), rv.lorentz_factor(beta.astype(dtype),
+                                                                                          device=device))
+
+
+def test_non_native_out_raises():
+    out = np.zeros((2, 4), np.dtype(np.float64).newbyteorder("S"))
+    with pytest.raises(TypeError, match="out: byte order of dtype .* is not native"):
+        rv.boost(np.zeros((2, 4)), np.zeros(3), out=out, device="cpu")
+
+
+# -- speeds (Python numbers and 0-d arrays) ------------------------------------------------------------------------
+
+def test_lorentz_factor_and_rapidity_of_a_speed(device):
+    assert rv.lorentz_factor(0.6, device=device) == 1.25
+    assert rv.lorentz_factor(-0.6, device=device) == 1.25
+    assert rv.lorentz_factor(0, device=device) == 1.0
+    g = rv.lorentz_factor(np.float64(0.6), device=device)
+    assert isinstance(g, np.ndarray) and g.shape == () and g.dtype == np.float64
+    assert rv.rapidity(0.6, device=device) == pytest.approx(np.arctanh(0.6), rel=1e-15)
+    assert rv.rapidity(-0.6, device=device) == rv.rapidity(0.6, device=device)
+
+
+@pytest.mark.parametrize("speed", [0.0, 1e-9, 0.3, -0.6, 0.999])
+def test_speed_equals_the_velocity_along_an_axis(device, dtype, speed):
+    """A speed is read as (|b|, 0, 0): the same kernel, so the same digits as the vector, in the speed's dtype."""
+    s = np.asarray(speed, dtype)
+    for fn in (rv.lorentz_factor, rv.rapidity):
+        got = fn(s, device=device)
+        assert got.dtype == np.dtype(dtype) and got.shape == ()
+        for axis in range(3):
+            v = np.zeros(3, dtype)
+            v[axis] = s
+            assert got == fn(v, device=device)
+
+
+def test_speed_out_check_and_valid_mask(device):
+    out = poison((), np.float64)
+    assert rv.lorentz_factor(0.6, out=out, device=device) is out and out == 1.25
+    for bad in (1.0, -1.0, 1.5, np.nan, np.inf):
+        with pytest.raises(ValueError, match=r"beta: 1 of 1 entries are invalid \(\|beta\| >= 1 or not finite\)"):
+            rv.lorentz_factor(bad, device=device)
+        with pytest.raises(ValueError, match="beta: 1 of 1 entries are invalid"):
+            rv.rapidity(np.float32(bad), device=device)
+        g, valid = rv.lorentz_factor(bad, check=False, return_valid=True, device=device)
+        assert np.isnan(g) and valid.dtype == np.uint8 and valid == 0
+    g, valid = rv.rapidity(0.5, check=False, return_valid=True, device=device)
+    assert valid == 1 and g == pytest.approx(np.arctanh(0.5), rel=1e-15)
+
+
+def test_one_element_arrays_are_not_speeds():
+    with pytest.raises(ValueError, match=r"beta: expected shape \(\.\.\., 3\), got \(1,\)"):
+        rv.lorentz_factor([0.6], device="cpu")
+    with pytest.raises(ValueError, match=r"beta: expected shape \(\.\.\., 3\), got \(\)"):
+        rv.lorentz_factor(True, device="cpu")
+
+
+def test_speed_as_a_0d_torch_tensor(device):
+    tdev = "cuda" if device.startswith("cuda") else "cpu"
+    torch = pytest.importorskip("torch")
+    if tdev == "cuda" and not torch.cuda.is_available():
+        pytest.skip("torch has no CUDA")
+    g = rv.lorentz_factor(torch.tensor(0.6, dtype=torch.float64, device=tdev))
+    assert isinstance(g, torch.Tensor) and g.shape == () and g.device.type == tdev and g.item() == 1.25
+    chi = rv.rapidity(torch.tensor(-0.6, dtype=torch.float32, device=tdev))
+    assert chi.dtype == torch.float32 and chi.item() == pytest.approx(np.arctanh(0.6), rel=1e-6)
 
 
 def test_float16_and_objects_raise_type_error():

@@ -261,7 +261,7 @@ def test_bad_mask_arguments():
         with pytest.raises(ValueError, match="shape"):
             mk.parabolic_mask(shape, (0.0, 0.0), device="cpu")
     for center, err in [((1.0, 2.0, 3.0), ValueError), ((np.nan, 1.0), ValueError), ((1.0, np.inf), ValueError),
-                        (np.ones((2, 2)), ValueError), (np.array([1, 2], np.int32), TypeError),
+                        (np.ones((2, 2)), ValueError), (np.array([True, False]), TypeError),
                         (["a", "b"], TypeError)]:
         with pytest.raises(err, match="center"):
             mk.parabolic_mask((4, 5), center, device="cpu")
@@ -280,8 +280,6 @@ def test_bad_mask_arguments():
         mk.parabolic_mask(**ok, e=np.ones((2, 4)), device="cpu")
     with pytest.raises(ValueError, match="e: must be finite"):
         mk.parabolic_mask(**ok, e=(1.0, np.nan, 1.0, 1.0), device="cpu")
-    with pytest.raises(TypeError, match="e: expected a float32 or float64 array"):
-        mk.parabolic_mask(**ok, e=np.ones(4, np.int64), device="cpu")
     for kw in [{"zeta": 0.0}, {"z": 0.0}, {"e": (1.0, 0.0, 1.0, 1.0)}]:
         with pytest.raises(ValueError, match=r"z, zeta, e: the Eq. 47 surface \(det\) is -?0\.0 at the reference"):
             mk.parabolic_mask(**ok, **kw, device="cpu")

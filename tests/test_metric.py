@@ -283,11 +283,18 @@ def test_warp_in_warp_out(device, rng):
 # -- bad inputs ----------------------------------------------------------------------------------------------------
 
 
+def to_host(r):
+    return np.asarray(r[0] if isinstance(r, tuple) else r)
+
+
 @pytest.mark.parametrize("fn", [m.path_matrices, m.characteristic_polynomials, m.direction_matrices,
                                 m.direction_polynomials, m.metric_product, m.metric_surface])
 def test_bad_points(fn):
     with pytest.raises(TypeError, match="points"):
-        fn(np.ones((3, 4), dtype=np.int32), device="cpu")
+        fn(np.ones((3, 4), dtype=np.bool_), device="cpu")
+    # integers convert exactly: the float result
+    np.testing.assert_array_equal(to_host(fn(np.ones((3, 4), dtype=np.int32), device="cpu")),
+                                  to_host(fn(np.ones((3, 4)), device="cpu")))
     with pytest.raises(TypeError, match="points"):
         fn(np.ones((3, 4), dtype=np.float16), device="cpu")
     with pytest.raises(ValueError, match="points"):
@@ -323,7 +330,7 @@ def test_bad_grid_arguments():
     with pytest.raises(ValueError, match="e"):
         m.metric_grid((2, 2), e=np.ones((2, 4)), device="cpu")
     with pytest.raises(TypeError, match="e"):
-        m.metric_grid((2, 2), e=np.ones(4, dtype=np.int64), device="cpu")
+        m.metric_grid((2, 2), e=np.ones(4, dtype=np.bool_), device="cpu")
 
 
 # -- the printed polynomials (Eq. 38-46) ----------------------------------------------------------------------------
@@ -361,7 +368,7 @@ def test_printed_polynomials_inputs():
     with pytest.raises(ValueError, match="points"):
         m.printed_polynomials(np.ones((2, 3)))
     with pytest.raises(TypeError, match="points"):
-        m.printed_polynomials(np.ones((2, 4), dtype=np.int16))
+        m.printed_polynomials(np.ones((2, 4), dtype=np.bool_))
     assert m.printed_polynomials([1.0, 2.0, 3.0, 4.0]).shape == (9, 5)
 
 

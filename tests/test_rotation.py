@@ -232,7 +232,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="plane: expected one of"):
         rv.plane_rotation("xw", 0.1)
     with pytest.raises(TypeError, match="psi: expected a float32 or float64 array"):
-        rv.rotation4d(np.zeros(3, np.int64), 0, 0, 0, 0, 0)
+        rv.rotation4d(np.zeros(3, np.bool_), 0, 0, 0, 0, 0)
     with pytest.raises(ValueError, match="batch shapes do not broadcast"):
         rv.rotation4d(np.zeros(3), np.zeros(2), 0, 0, 0, 0)
     with pytest.raises(ValueError, match="beta: 1 of 1 entries are invalid"):

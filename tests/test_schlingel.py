@@ -292,13 +292,14 @@ def test_bad_plane(device, plane):
 
 
 @pytest.mark.parametrize("int_dtype", [np.int32, np.int64, np.uint8])
-def test_integer_dtype_raises(device, int_dtype):
-    p = np.zeros((3, 4), int_dtype)
+def test_integer_points_cast_exactly(device, int_dtype, rng):
+    """Integer points convert exactly to float64: the same results as float input; bool is refused."""
+    p = rng.integers(-5, 6, size=(7, 4)).astype(int_dtype) if int_dtype != np.uint8 else \
+        rng.integers(0, 6, size=(7, 4)).astype(np.uint8)
     for f in (S.schlingel_project, S.schlingel_membership, S.schlingel_dominant):
-        with pytest.raises(TypeError, match="points"):
-            f(p, device=device)
+        np.testing.assert_array_equal(f(p, device=device), f(p.astype(np.float64), device=device))
     with pytest.raises(TypeError, match="points"):
-        S.schlingel_plane(p, "E2", device=device)
+        S.schlingel_project(p.astype(bool), device=device)
 
 
 def test_bad_out(device, dtype):
