@@ -6,9 +6,11 @@ Commands:
   relvis info VIDEO                        what the container says about a video
   relvis bench [--quick] [--device D]      every kernel against the machine's measured ceilings and baselines
 
-Exit codes: 0 done; 2 bad input or unusable output (one line on stderr, no traceback); 3 the stream stopped
-early (a truncated or corrupt file, a size change: the frames before are written and valid); 130 interrupted
-(Ctrl-C: the frames done are written and valid); 1 an unexpected internal error (with a traceback: a bug).
+Exit codes: 0 done; 2 bad input or unusable output (one line on stderr, no traceback; every option is checked
+before any work starts); 3 the stream stopped early (a truncated or corrupt file, a size change: the frames before
+are written and valid); 130 interrupted (Ctrl-C) and 143 terminated (SIGTERM): the frames done are written and
+valid; 1 an unexpected internal error (with a traceback: a bug). In every case but bad options, ``summary.json``
+says how the run ended and lists only files that exist.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import argparse
 import json
 import sys
 
-EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_PARTIAL, EXIT_INTERRUPT = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_PARTIAL, EXIT_INTERRUPT, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
 
 
 def _quiet_warp():
@@ -71,7 +73,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("video", help="video file, or an image-sequence folder with cam0/data.csv")
     common(r)
     r.add_argument("--imu", default=None, help="IMU log (CSV)")
-    r.add_argument("--imu-format", default="phone", choices=["asl", "phone", "xio", "csv"])
+    r.add_argument("--imu-format", default="auto", choices=["auto", "asl", "phone", "xio", "csv"],
+                   help="the IMU log's layout (default auto: detected from its header)")
+    r.add_argument("--imu-columns", default=None,
+                   help="--imu-format csv: the column of each field, e.g. t=time,gyro_x=gx,gyro_y=gy,gyro_z=gz")
     r.add_argument("--frames-csv", default=None, help="per-frame sensor-clock timestamps (frame_number, timestamp_ns)")
     r.add_argument("--frame-time", default="frame_mid", choices=["start", "exposure_mid", "frame_mid"],
                    help="which instant of a frames-CSV row is the frame's time: exposure start, exposure middle, or "
@@ -90,16 +95,23 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _config(a, out):
+def _config(a, out, **extra):
+    """Every option checked before any thread or Warp work starts (PipelineConfig validates the values)."""
     from .pipeline import PipelineConfig
 
     if a.k < 1:
         raise _usage(f"--k must be >= 1, got {a.k}")
+    if a.max_frames is not None and a.max_frames < 1:
+        raise _usage(f"--max-frames must be >= 1, got {a.max_frames}")
     maps = tuple(m.strip() for m in a.maps.split(",") if m.strip())
     feats = tuple(f.strip() for f in a.features.split(",") if f.strip())
-    return PipelineConfig(out=out, k=a.k, maps=maps, delta=a.delta, device=a.device, max_frames=a.max_frames,
-                          plots=not a.no_plots, progress=False if a.quiet else None, features=feats,
-                          correspondence=a.correspondence)
+    cfg = PipelineConfig(out=out, k=a.k, maps=maps, delta=a.delta, device=a.device, max_frames=a.max_frames,
+                         plots=not a.no_plots, progress=False if a.quiet else None, features=feats,
+                         correspondence=a.correspondence, **extra)
+    from ._arrays import get_device
+
+    get_device(cfg.device)  # an unknown device is bad input, said now
+    return cfg
 
 
 class _Usage(Exception):
@@ -118,9 +130,10 @@ def _report(summary, quiet: bool) -> int:
                 f"{summary.device}; wrote {', '.join(summary.outputs)} to {summary.config['out']}")
         print(line)
     if summary.interrupted:
-        print(f"relvis: interrupted after {summary.frames} frames; the records so far are in "
+        how = "terminated" if summary.stopped == "terminated" else "interrupted"
+        print(f"relvis: {how} after {summary.frames} frames; the records so far are in "
               f"{summary.config['out']}", file=sys.stderr)
-        return EXIT_INTERRUPT
+        return EXIT_TERMINATED if how == "terminated" else EXIT_INTERRUPT
     if summary.error:
         print(f"relvis: stopped after {summary.frames} frames: {summary.error}", file=sys.stderr)
         return EXIT_PARTIAL
@@ -146,12 +159,25 @@ def _run(a) -> int:
     from .io import open_source, read_imu, with_frame_timestamps
     from .pipeline import Pipeline
 
-    cfg = _config(a, a.out)
-    source = open_source(a.video, backend=a.backend, device=cfg.device)
+    cfg = _config(a, a.out, shift_ns=a.time_shift_ns)
+    cols = None
+    if a.imu_columns is not None:
+        if a.imu_format != "csv":
+            raise _usage("--imu-columns goes with --imu-format csv")
+        from .io.imu import parse_columns
+
+        cols = parse_columns(a.imu_columns)
+    elif a.imu and a.imu_format == "csv":
+        raise _usage("--imu-format csv needs --imu-columns (e.g. t=time,gyro_x=gx,...); or use --imu-format auto")
+    imu = None
+    if a.imu:
+        imu = read_imu(a.imu, format=a.imu_format, columns=cols) if cols else read_imu(a.imu, format=a.imu_format)
+    try:
+        source = open_source(a.video, backend=a.backend, device=cfg.device)
+    except ImportError as e:  # the decoder's optional package is missing: a user error, said in one line
+        raise _usage(str(e)) from None
     if a.frames_csv:
         source = with_frame_timestamps(source, a.frames_csv, reference=a.frame_time)
-    imu = read_imu(a.imu, format=a.imu_format) if a.imu else None
-    cfg.shift_ns = a.time_shift_ns
     summary = Pipeline(cfg).run(source, imu)
     return _report(summary, a.quiet)
 
@@ -188,10 +214,26 @@ def _one_line_warnings():
     warnings.showwarning = show
 
 
+def _on_sigterm():
+    """SIGTERM ends a run like Ctrl-C (flushed, closed, exit 143): the handler raises in the main thread."""
+    import signal
+
+    from .pipeline import Terminated
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (an embedding application): leave its handlers alone
+        pass
+
+
 def main(argv=None) -> int:
     a = _parser().parse_args(argv)
-    _quiet_decoders()
+    _quiet_decoders()  # before anything imports cv2
     _quiet_warp()
+    _on_sigterm()
     _one_line_warnings()
     from .errors import InputError
 
@@ -214,9 +256,12 @@ def main(argv=None) -> int:
     except PermissionError as e:
         print(f"relvis: error: {e.filename or e}: permission denied", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("relvis: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPT
+    except KeyboardInterrupt as e:
+        from .pipeline import Terminated
+
+        term = isinstance(e, Terminated)
+        print(f"relvis: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+        return EXIT_TERMINATED if term else EXIT_INTERRUPT
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -240,6 +240,9 @@ def _keypoint_array(kps) -> np.ndarray:
     return out
 
 
+_SMALL = 64  # pixels: below this side length a detector's assertion means "too small for its pyramid"
+
+
 def detect(image, detector="fast") -> np.ndarray:
     """Keypoints of one image: ``(N, 5)`` float32 with the columns :data:`KEYPOINT_COLUMNS` (x, y, response,
     size, angle; x = column, y = row, pixels).
@@ -252,7 +255,15 @@ def detect(image, detector="fast") -> np.ndarray:
     """
     det = _as_detector(detector)
     gray = to_gray(image)
-    return _keypoint_array(det.impl.detect(gray, None))
+    try:
+        kps = det.impl.detect(gray, None)
+    except _cv2().error:
+        # BRISK's and ORB's scale pyramids assert on images smaller than their first octave (a 1 x 1 or 5 x 5
+        # frame): such an image has no keypoints; larger images never take this path
+        if min(gray.shape[:2]) >= _SMALL:
+            raise
+        kps = ()
+    return _keypoint_array(kps)
 
 
 def density_map(keypoints, shape, cell: int = 32) -> np.ndarray:

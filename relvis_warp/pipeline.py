@@ -36,18 +36,10 @@ from ._arrays import get_device, to_numpy
 from .errors import InputError, RelvisError, RelvisWarning
 from .io.imu import ImuLog
 from .io.sync import StreamAligner, align
+from .records import GROUPS, RecordWriter, columns, video_id
 from .stream import FrameStream
 
 _DENSITY_FRAMES = 8  # frames kept for the feature-density-vs-k plot (k = 1 .. 4 over 5 end frames)
-
-#: map groups and their axes, in the order the records and maps use
-GROUPS = {
-    "accel": ("accel_x", "accel_y", "accel_z"),
-    "gyro": ("gyro_x", "gyro_y", "gyro_z"),
-    "mag": ("mag_x", "mag_y", "mag_z"),
-    "time": ("time",),
-}
-
 
 @dataclass
 class PipelineConfig:
@@ -79,16 +71,39 @@ class PipelineConfig:
     corr_gap: int = 1
 
     def __post_init__(self):
+        from .frames import DISPLAY_MODES, RANGE_POLICIES, ZERO_POLICIES
+
         bad = [g for g in self.maps if g not in GROUPS]
         if bad:
             raise InputError(f"maps: unknown sensor group(s) {bad}; expected some of {tuple(GROUPS)}")
         bad = [f for f in self.features if f not in ("fast", "brisk", "orb", "sift")]
         if bad:
             raise InputError(f"features: unknown detector(s) {bad}; expected some of fast, brisk, orb, sift")
-        if self.corr_gap < 1:
-            raise InputError(f"corr_gap must be >= 1, got {self.corr_gap}")
-        if self.batch < 1 or self.queue < 1:
-            raise InputError(f"batch and queue must be >= 1, got batch={self.batch}, queue={self.queue}")
+        for name, lo in (("k", 1), ("batch", 1), ("queue", 1), ("corr_gap", 1), ("snapshot", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise InputError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if self.max_frames is not None and (isinstance(self.max_frames, bool) or
+                                            not isinstance(self.max_frames, (int, np.integer)) or self.max_frames < 1):
+            raise InputError(f"max_frames must be a positive integer (or None for all frames), got {self.max_frames!r}")
+        try:
+            delta = float(self.delta)
+        except (TypeError, ValueError):
+            delta = float("nan")
+        if not np.isfinite(delta) or delta <= 0:
+            raise InputError(f"delta must be a positive finite number (Eq. 55's working range), got {self.delta!r}")
+        for name, table in (("zero", ZERO_POLICIES), ("out_of_range", RANGE_POLICIES)):
+            if getattr(self, name) not in table:
+                raise InputError(f"{name}: expected one of {tuple(table)}, got {getattr(self, name)!r}")
+        if self.display not in DISPLAY_MODES:
+            raise InputError(f"display: expected one of {DISPLAY_MODES}, got {self.display!r}")
+        if isinstance(self.shift_ns, bool) or not isinstance(self.shift_ns, (int, np.integer)) or \
+                not -(2**62) <= int(self.shift_ns) <= 2**62:
+            raise InputError(f"shift_ns must be an integer number of ns within +-2**62 (146 years), got "
+                             f"{self.shift_ns!r}")
+        if isinstance(self.fast_threshold, bool) or not isinstance(self.fast_threshold, (int, np.integer)) or \
+                not 0 <= self.fast_threshold <= 255:
+            raise InputError(f"fast_threshold must be an integer in [0, 255], got {self.fast_threshold!r}")
 
 
 @dataclass
@@ -110,6 +125,7 @@ class RunSummary:
     alignment: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     feature_density: dict = field(default_factory=dict)
+    versions: dict = field(default_factory=dict)
 
 
 def _progress_line(done: int, total: int | None, t0: float) -> str:
@@ -146,21 +162,64 @@ class Pipeline:
         return axes
 
     def _open_out(self):
+        """Make the output folder and take its lock (``.relvis.lock`` holding this process's pid): a second run into
+        the same folder is refused while the first lives; a lock left by a dead process is taken over."""
         out = self.config.out
         try:
             os.makedirs(out, exist_ok=True)
-            probe = os.path.join(out, ".relvis-write-test")
-            with open(probe, "w") as f:
-                f.write("")
-            os.remove(probe)
         except OSError as e:
             raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
+        lock = os.path.join(out, LOCK)
+        for _ in range(2):
+            try:
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid = _lock_pid(lock)
+                if pid is not None and pid != os.getpid() and _alive(pid):
+                    raise InputError(f"output directory {out!r} is in use by another run (pid {pid}); wait for it "
+                                     f"or choose another --out") from None
+                _remove(lock)  # stale: its process is gone
+                continue
+            except OSError as e:
+                raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{os.getpid()}\n")
+            self._lock = lock
+            return
+        raise InputError(f"output directory {out!r}: cannot take its lock {lock}")
+
+    def _release(self):
+        if getattr(self, "_lock", None):
+            _remove(self._lock)
+            self._lock = None
 
     # -- the run ----------------------------------------------------------------------------------
     def run(self, source: Iterable, imu=None) -> RunSummary:
-        """Process ``source`` (an iterable of ``(timestamp_ns, frame)``) with ``imu`` (an IMU log or None)."""
-        cfg, s = self.config, self.summary
+        """Process ``source`` (an iterable of ``(timestamp_ns, frame)``) with ``imu`` (an IMU log or None).
+
+        Returns the :class:`RunSummary` (also written as ``summary.json``). Bad input found before the first frame
+        (no IMU overlap, a window that cannot fit in memory) raises :class:`~relvis_warp.errors.InputError` after
+        writing a ``summary.json`` that says so; errors during the stream end the run with the frames so far
+        written (``stopped`` says why). Outputs appear under their final names only when complete.
+        """
         self._open_out()
+        self._finished = False
+        try:
+            return self._run(source, imu)
+        except BaseException as e:
+            if not self._finished:  # stopped before the stream began: say so in summary.json, then raise
+                s = self.summary
+                s.stopped = "error"
+                s.error = str(e) if isinstance(e, RelvisError) else f"internal error: {type(e).__name__}: {e}"
+                if isinstance(e, KeyboardInterrupt):
+                    s.stopped, s.error, s.interrupted = "interrupted", None, True
+                self._write_summary(set())
+            raise
+        finally:
+            self._release()
+
+    def _run(self, source: Iterable, imu) -> RunSummary:
+        cfg, s = self.config, self.summary
         if imu is not None and not isinstance(imu, ImuLog):
             # any object with t_ns and (N, 3) sensor arrays (validated by ImuLog)
             imu = ImuLog(t_ns=imu.t_ns, **{k: getattr(imu, k, None) for k in ("gyro", "accel", "mag")},
@@ -178,7 +237,9 @@ class Pipeline:
         if imu is not None:
             s.imu = dict(getattr(imu, "provenance", {}) or {})
             s.imu.setdefault("samples", int(len(imu.t_ns)))
-        writer = _RecordWriter(os.path.join(cfg.out, "frames.parquet"), s)
+        if cfg.k > 1 and s.source.get("width") and s.source.get("height"):
+            shape = (int(s.source["height"]), int(s.source["width"]), int(s.source.get("channels") or 3))
+            _check_memory(shape, cfg.k, self.device)
         # A source that yields device frames launches its own kernels (NVDEC's colour conversion, the renderer) on
         # the device's current stream, which the stage captures its CUDA graph on: it is iterated on this thread,
         # so nothing else can launch into a capture, and its ring of frame buffers is reused strictly in stream
@@ -187,14 +248,14 @@ class Pipeline:
         q: queue.Queue = queue.Queue(maxsize=cfg.queue)
         stop = threading.Event()
         reader = None if inline else threading.Thread(target=_decode, args=(source, q, stop, cfg.max_frames),
-                                                      daemon=True)
+                                                      name="relvis-decode")
         items = _inline(source, cfg.max_frames) if inline else _queued(q)
         t_start = time.perf_counter()
         progress = cfg.progress if cfg.progress is not None else sys.stderr.isatty()
         total = s.source.get("frame_count")
         if cfg.max_frames is not None and total:
             total = min(total, cfg.max_frames)
-        run = _Run(axes=axes, aligner=aligner, writer=writer)
+        run = _Run(axes=axes, aligner=aligner, source=s.source)
         if reader is not None:
             reader.start()
         try:
@@ -213,26 +274,41 @@ class Pipeline:
             ended_early = getattr(source, "ended_early", None)
             if ended_early:
                 s.stopped, s.error = "truncated", str(ended_early)
-        except KeyboardInterrupt:
-            s.interrupted, s.stopped = True, "interrupted"
+        except KeyboardInterrupt as e:
+            s.interrupted = True
+            s.stopped = "terminated" if isinstance(e, Terminated) else "interrupted"
         except RelvisError as e:
             s.stopped, s.error = "error", str(e)
+        except BaseException as e:
+            # a bug: recorded as one (the caller sees the exception and its traceback)
+            s.stopped, s.error = "error", f"internal error: {type(e).__name__}: {e}"
+            raise
         finally:
             stop.set()
             _drain(q)
+            if reader is not None:
+                reader.join(timeout=10.0)  # the decode thread ends at its next frame: never left running
             if inline:
                 items.close()  # the source's generator ends here (its reader is released)
             try:
                 self._flush(run, final=True)
             finally:
-                writer.close()
+                self._close(run)
                 s.seconds = time.perf_counter() - t_start
                 s.fps = s.frames / s.seconds if s.seconds > 0 else 0.0
                 s.alignment = run.counts if aligner is not None else {}
                 if progress:
                     sys.stderr.write(_progress_line(s.frames, total, t_start) + "\n")
+                self._finished = True
                 self._finish(run)
         return s
+
+    def _close(self, run: _Run) -> None:
+        if run.writer is not None:
+            name = run.writer.close()
+            if name:
+                run.written.add(name)
+
 
     def _stage(self, frame_shape, run: _Run, order: str) -> FrameStream:
         cfg = self.config
@@ -246,11 +322,22 @@ class Pipeline:
             fast_threshold=cfg.fast_threshold if "fast" in cfg.features else None, batch=cfg.batch,
             keep_first=_DENSITY_FRAMES if density else 0, view=cfg.plots, device=self.device)
         run.shape = shape
+        _check_memory(shape, cfg.k, self.device)
         host = [f for f in cfg.features if f != "fast"]
         if host:
             from .features import make_detector
 
             run.host_det = {f: make_detector(f) for f in host}
+        cols = columns(axes=run.axes, channels=run.stage.channels, imu=run.aligner is not None,
+                       host_detectors=host, fast={"threshold": cfg.fast_threshold} if "fast" in cfg.features else None,
+                       correspondence=cfg.correspondence)
+        src = run.source
+        path = src.get("path")
+        size = os.path.getsize(path) if path and os.path.isfile(path) else None
+        meta = {**versions(), "input_path": path or "", "input_bytes": size if size is not None else "",
+                "video_id": video_id(path, size), "device": str(self.device), "shape": "x".join(map(str, shape)),
+                "config": json.dumps(asdict(cfg), default=_json_default)}
+        run.writer = RecordWriter(cfg.out, cols, meta)
         return run.stage
 
     def _host_features(self, frame, run: _Run, rec: dict) -> None:
@@ -362,8 +449,7 @@ class Pipeline:
     def _finish(self, run: _Run):
         cfg, s = self.config, self.summary
         out = cfg.out
-        s.outputs = sorted({*s.outputs, "frames.parquet" if os.path.exists(os.path.join(out, "frames.parquet"))
-                            else "frames.csv", "summary.json"})
+        written = set(run.written)
         if cfg.plots and s.frames and run.stage is not None:
             try:
                 from .plot import feature_plots, stream_plots
@@ -372,7 +458,7 @@ class Pipeline:
                 if snap is not None:
                     snap["corr"] = run.snap_corr
                     snap["index"] += 1
-                s.outputs = sorted({*s.outputs, *stream_plots(out, s, snap)})
+                written.update(stream_plots(out, s, snap))
                 if cfg.features or cfg.correspondence:
                     density = None
                     first = run.stage.first_frames()
@@ -380,13 +466,33 @@ class Pipeline:
                         from .features import feature_density
 
                         ks = tuple(range(1, min(4, first.shape[0]) + 1))
-                        density = feature_density(first, ks=ks, detectors=list(cfg.features), device=self.device)
+                        # the same FAST as the fast_count column: threshold and suppression of the run
+                        params = {"fast": {"threshold": cfg.fast_threshold, "nonmaxSuppression": True}}
+                        density = feature_density(first, ks=ks, detectors=list(cfg.features), params=params,
+                                                  device=self.device)
                         s.feature_density = density.to_dict()
-                    s.outputs = sorted({*s.outputs, *feature_plots(out, density, run.snap_corr or run.last_corr)})
+                    written.update(feature_plots(out, density, run.snap_corr or run.last_corr))
             except ImportError as e:
                 s.warnings.append(f"plots skipped: {e}")
-        with open(os.path.join(out, "summary.json"), "w") as f:
+        self._write_summary(written)
+
+    def _write_summary(self, written: set) -> None:
+        """``summary.json`` (atomically), listing the outputs of this run; a previous run's outputs that this run
+        did not write again are removed, so the folder never mixes two runs."""
+        s, out = self.summary, self.config.out
+        for name in OUTPUTS:
+            if name not in written and name != "summary.json":
+                _remove(os.path.join(out, name))
+        for name in os.listdir(out) if os.path.isdir(out) else ():
+            if name.endswith(".partial"):
+                _remove(os.path.join(out, name))
+        s.outputs = sorted(n for n in written | {"summary.json"} if n == "summary.json" or
+                           os.path.exists(os.path.join(out, n)))
+        s.versions = versions()
+        tmp = os.path.join(out, "summary.json.partial")
+        with open(tmp, "w") as f:
             json.dump(asdict(s), f, indent=2, default=_json_default)
+        os.replace(tmp, os.path.join(out, "summary.json"))
 
 
 @dataclass(eq=False)
@@ -395,7 +501,9 @@ class _Run:
 
     axes: list
     aligner: StreamAligner | None
-    writer: Any
+    source: dict
+    writer: RecordWriter | None = None
+    written: set = field(default_factory=set)
     stage: FrameStream | None = None
     shape: tuple = ()
     rows: list = field(default_factory=list)
@@ -473,10 +581,6 @@ def _source_info(source) -> dict:
     return info
 
 
-def _plain(v):
-    return v.item() if isinstance(v, np.generic) else v
-
-
 def _json_default(o):
     if isinstance(o, (np.integer,)):
         return int(o)
@@ -487,52 +591,71 @@ def _json_default(o):
     return str(o)
 
 
-class _RecordWriter:
-    """Per-batch row groups into ``frames.parquet`` (pyarrow), or ``frames.csv`` when pyarrow is missing; always
-    a valid file of the rows written so far once closed."""
+#: the files a run writes into its output folder (a new run removes those of an earlier run it does not write)
+OUTPUTS = ("frames.parquet", "frames.csv", "summary.json", "histograms.png", "snapshot.png", "feature_density.png",
+           "correspondence.png")
+#: the lock file of a folder a run is writing into (it holds the run's pid)
+LOCK = ".relvis.lock"
 
-    def __init__(self, path: str, summary: RunSummary):
-        self.path, self.summary = path, summary
-        self._writer = None
-        self._csv = None
-        self._cols = None
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread by the CLI's handler: a run stops as on Ctrl-C (flushed, closed)."""
+
+
+def versions() -> dict:
+    """The versions a run's outputs record: relvis-warp, Warp, NumPy, OpenCV, Python."""
+    import platform
+
+    import cv2
+    import warp as wp
+
+    from . import __version__
+
+    return {"relvis_warp": __version__, "warp": wp.config.version, "numpy": np.__version__,
+            "opencv": cv2.__version__, "python": platform.python_version()}
+
+
+def _remove(path: str) -> None:
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
+
+
+def _lock_pid(path: str) -> int | None:
+    try:
+        with open(path) as f:
+            return int(f.read().strip() or -1)
+    except (OSError, ValueError):
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _check_memory(shape, k: int, device) -> None:
+    """Refuse a window that cannot fit before any work: the stage holds k - 1 difference frames, the accumulator,
+    the previous frame and a few frame-sized buffers."""
+    from .frames import accumulator_dtype
+
+    n = int(np.prod(shape))
+    need = (k - 1) * n + n * accumulator_dtype(k).itemsize + 8 * n
+    if device.is_cuda:
+        have = int(device.free_memory)
+        where = f"{device} has {have / 1e9:.1f} GB free"
+    else:
         try:
-            import pyarrow  # noqa: F401
-            self._pa = True
-        except ImportError:
-            self._pa = False
-            summary.warnings.append("pyarrow is not installed: records written to frames.csv "
-                                    "(pip install 'relvis-warp[stream]' for Parquet)")
-        if os.path.exists(path):
-            os.remove(path)
-
-    def write(self, cols: dict):
-        """Append one batch: ``cols`` maps column names to equal-length lists or 1-D arrays."""
-        if self._cols is None:
-            self._cols = list(cols)
-        if self._pa:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-
-            table = pa.Table.from_pydict({k: (v if isinstance(v, list) else np.asarray(v)) for k, v in cols.items()})
-            if self._writer is None:
-                self._writer = pq.ParquetWriter(self.path, table.schema)
-            self._writer.write_table(table.cast(self._writer.schema))
-        else:
-            import csv
-
-            if self._csv is None:
-                self._fh = open(os.path.splitext(self.path)[0] + ".csv", "w", newline="")
-                self._csv = csv.writer(self._fh)
-                self._csv.writerow(self._cols)
-            n = len(next(iter(cols.values())))
-            self._csv.writerows([[_plain(cols[k][r]) for k in self._cols] for r in range(n)])
-            self._fh.flush()
-
-    def close(self):
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
-        if self._csv is not None:
-            self._fh.close()
-            self._csv = None
+            have = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return
+        where = f"this machine has {have / 1e9:.1f} GB of memory available"
+    if need > 0.9 * have:
+        raise InputError(f"k = {k} needs about {need / 1e9:.1f} GB for {shape[1]}x{shape[0]}x{shape[2]} frames "
+                         f"(k - 1 difference frames); {where}: choose a smaller --k")

@@ -119,7 +119,7 @@ class TestPhoneWalk:
         missing.write_text("\n".join([",".join(good[0].split(",")[:4])] + [",".join(r.split(",")[:4])
                                                                         for r in good[1:50]]) + "\n")
         base = ["run", f"{WALK}/video.mp4", "--frames-csv", f"{WALK}/frames.csv", "--max-frames", "3", "--device",
-                "cpu"]
+                "cpu", "--imu-format", "phone"]
         p = relvis(*base, "--imu", missing, "--out", tmp_path / "a")
         assert p.returncode == 2 and "missing.csv" in one_line_error(p) and "accel" in p.stderr
         cells = tmp_path / "cells.csv"
@@ -139,7 +139,7 @@ class TestPhoneWalk:
                                  str(out), "--device", "cpu"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
         deadline = time.time() + 120
-        while not (out / "frames.parquet").exists() and time.time() < deadline:
+        while not (out / "frames.parquet.partial").exists() and time.time() < deadline:
             time.sleep(0.2)
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)

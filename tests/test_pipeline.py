@@ -129,8 +129,18 @@ def test_unwritable_output(tmp_path, rng):
 def test_bad_config():
     with pytest.raises(InputError, match="maps: unknown sensor group"):
         PipelineConfig(out="x", maps=("accel", "sonar"))
-    with pytest.raises(InputError, match="batch and queue must be >= 1"):
+    with pytest.raises(InputError, match="batch must be an integer >= 1"):
         PipelineConfig(out="x", batch=0)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"delta": 0}, "delta must be a positive finite"), ({"delta": -1.0}, "delta"), ({"delta": float("nan")}, "delta"),
+    ({"delta": float("inf")}, "delta"), ({"k": 0}, "k must be an integer >= 1"), ({"max_frames": 0}, "max_frames"),
+    ({"max_frames": -3}, "max_frames"), ({"shift_ns": 2**63}, "shift_ns"), ({"fast_threshold": 256}, "fast_thr"),
+    ({"zero": "nope"}, "zero"), ({"out_of_range": "nope"}, "out_of_range"), ({"display": "nope"}, "display")])
+def test_every_setting_is_checked_before_work(kw, msg):
+    with pytest.raises(InputError, match=msg):
+        PipelineConfig(out="x", **kw)
 
 
 def test_imu_gap_longer_than_a_frame_is_flagged(tmp_path, rng):

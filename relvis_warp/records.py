@@ -1,0 +1,191 @@
+"""The per-frame records of a run: their declared schema and the writer that makes ``frames.parquet``.
+
+The schema is built from the run's configuration before the first row is written (every column typed, nullable
+only where a value can be absent), with each field's unit and meaning in its metadata and the run's provenance
+(relvis and Warp versions, input path and size, ``video_id``) in the schema's metadata. ``docs/outputs.md`` lists
+every column.
+
+The writer is atomic: rows go to ``frames.parquet.partial`` in the output folder (row groups of at least
+:data:`ROW_GROUP_ROWS` rows), and :meth:`RecordWriter.close` renames it to ``frames.parquet``. So the final name
+is always absent or a complete, readable file; a run killed outright leaves a ``.partial`` that the next run
+removes. Without pyarrow the same rows go to ``frames.csv`` (also through a ``.partial`` name).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+
+import numpy as np
+
+#: rows per Parquet row group (the last may be smaller)
+ROW_GROUP_ROWS = 1024
+
+#: the map groups and their axes, in the order the records and maps use
+GROUPS = {
+    "accel": ("accel_x", "accel_y", "accel_z"),
+    "gyro": ("gyro_x", "gyro_y", "gyro_z"),
+    "mag": ("mag_x", "mag_y", "mag_z"),
+    "time": ("time",),
+}
+_UNITS = {"accel": "m/s^2", "gyro": "rad/s", "mag": "T", "time": "s"}
+
+
+def video_id(path: str | None, size: int | None) -> str:
+    """A stable id of an input: the first 16 hex digits of SHA-256 over its absolute path and size in bytes."""
+    key = f"{os.path.abspath(path) if path else '<memory>'}\0{size if size is not None else -1}"
+    return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+def columns(*, axes, channels, imu: bool, host_detectors=(), fast: dict | None = None,
+            correspondence: bool = False) -> list[tuple[str, str, bool, str, str]]:
+    """The record columns of a run, in order: ``(name, type, nullable, unit, description)``; type is one of
+    ``int64``, ``float64``, ``bool``, ``string``."""
+    out = [("frame", "int64", False, "", "frame index in the stream, from 0"),
+           ("timestamp_ns", "int64", False, "ns", "frame time: ns since the video's clock zero (container "
+            "presentation time), or on the sensor clock when a frames CSV retimes the stream")]
+    if imu:
+        out += [("imu_in_range", "bool", False, "", "the frame time (+ shift) lies in the IMU log's time range"),
+                ("imu_samples", "int64", False, "", "IMU samples in [t_{n-1}, t_n) on the IMU clock (0 for frame 0)"),
+                ("imu_gap", "bool", False, "", "an IMU sample interval overlapping the frame's is longer than the "
+                 "frame interval")]
+    for d in host_detectors:
+        out.append((f"{d}_count", "int64", False, "", f"OpenCV {d.upper()} keypoints on the frame (default "
+                    "parameters of relvis_warp.features.DEFAULT_PARAMS)"))
+    if correspondence:
+        out += [("matches", "int64", False, "", "matches between this frame and the one corr_gap frames before"),
+                ("vp_found", "bool", False, "", "a vanishing point (focus of expansion) was found"),
+                ("vp_x", "float64", True, "px", "vanishing point, image column (null when not found)"),
+                ("vp_y", "float64", True, "px", "vanishing point, image row (null when not found)"),
+                ("vp_residual_px", "float64", True, "px", "RMS distance of the inlier flow lines from the point"),
+                ("vp_lines", "int64", False, "", "flow lines used"),
+                ("vp_inliers", "int64", False, "", "inlier flow lines"),
+                ("vp_reason", "string", True, "", "why no point was found (null when found)")]
+    out.append(("k", "int64", False, "frames", "frames superimposed so far: min(frame + 1, k) (Eq. 48)"))
+    if fast is not None:
+        what = f"Warp FAST-9 (OpenCV's keypoints), threshold {fast['threshold']}, non-max suppression on"
+        out += [("fast_count", "int64", False, "", f"corners on the frame: {what}"),
+                ("fast_count_nk", "int64", False, "", f"corners on N_k's uint8 view: {what}")]
+    for ch in channels:
+        out += [(f"peak_{ch}", "int64", False, "level", f"histogram peak of channel {ch}: lowest bin of the "
+                 "largest count"),
+                (f"peak_height_{ch}", "int64", False, "pixels", f"pixels in that bin (channel {ch})"),
+                (f"n_peak_{ch}", "int64", False, "level", f"histogram peak of N_k's uint8 view, channel {ch}"),
+                (f"n_peak_height_{ch}", "int64", False, "pixels", f"pixels in that bin (N_k view, channel {ch})")]
+    for a in axes:
+        unit = _UNITS[a.split("_")[0]]
+        out += [(f"lam_{a}", "float64", False, "", f"Eq. 55 lambda of axis {a} (samples in {unit}; NaN where the "
+                 "IMU log has no value)"),
+                (f"green_{a}", "float64", False, "", f"share of pixels whose green is the strict maximum in the "
+                 f"{a} sensor map (Fig. 28)")]
+        out += [(f"map_peak_{a}_{ch}", "int64", False, "level", f"histogram peak of the {a} sensor map (Eq. 56), "
+                 f"channel {ch}") for ch in channels]
+    return out
+
+
+def schema(cols, metadata: dict):
+    """The pyarrow schema of :func:`columns`' output with field and schema metadata."""
+    import pyarrow as pa
+
+    types = {"int64": pa.int64(), "float64": pa.float64(), "bool": pa.bool_(), "string": pa.string()}
+    fields = [pa.field(n, types[t], nullable=null, metadata={"unit": u, "description": d})
+              for n, t, null, u, d in cols]
+    return pa.schema(fields, metadata={k: str(v) for k, v in metadata.items()})
+
+
+def _drop(path: str) -> None:
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
+
+
+class RecordWriter:
+    """Rows into ``frames.parquet`` through ``frames.parquet.partial`` (see the module docstring).
+
+    Args:
+        out: the output folder; ``cols``: :func:`columns`' list; ``metadata``: the schema's metadata.
+    """
+
+    def __init__(self, out: str, cols, metadata: dict):
+        self.cols, self.metadata = list(cols), dict(metadata)
+        self.names = [c[0] for c in self.cols]
+        try:
+            import pyarrow  # noqa: F401
+
+            self.parquet = True
+        except ImportError:
+            self.parquet = False
+        name = "frames.parquet" if self.parquet else "frames.csv"
+        self.path = os.path.join(out, name)
+        self.partial = self.path + ".partial"
+        _drop(self.partial)
+        self._writer = None
+        self._fh = None
+        self._buf: list = []
+        self._buffered = 0
+        self.rows = 0
+        if self.parquet:
+            import pyarrow.parquet as pq
+
+            self.schema = schema(self.cols, self.metadata)
+            self._writer = pq.ParquetWriter(self.partial, self.schema)
+        else:
+            import csv
+
+            self._fh = open(self.partial, "w", newline="")
+            self._csv = csv.writer(self._fh)
+            self._csv.writerow(self.names)
+
+    def write(self, batch: dict) -> None:
+        """Append rows: ``batch`` maps every column name to equal-length lists or 1-D arrays."""
+        missing = [n for n in self.names if n not in batch]
+        if missing:
+            raise KeyError(f"records: batch lacks columns {missing}")
+        n = len(batch[self.names[0]])
+        if self.parquet:
+            import pyarrow as pa
+
+            arrays = [pa.array(batch[f.name] if isinstance(batch[f.name], list) else np.asarray(batch[f.name]),
+                               type=f.type) for f in self.schema]
+            self._buf.append(pa.Table.from_arrays(arrays, schema=self.schema))
+            self._buffered += n
+            if self._buffered >= ROW_GROUP_ROWS:
+                self._flush_groups()
+        else:
+            self._csv.writerows([[_plain(batch[k][r]) for k in self.names] for r in range(n)])
+        self.rows += n
+
+    def _flush_groups(self) -> None:
+        import pyarrow as pa
+
+        if not self._buf:
+            return
+        table = pa.concat_tables(self._buf)
+        self._writer.write_table(table, row_group_size=max(ROW_GROUP_ROWS, table.num_rows))
+        self._buf, self._buffered = [], 0
+
+    def close(self) -> str | None:
+        """Finish the file and give it its final name; returns the final file name (None if nothing was written:
+        then no file is left)."""
+        if self._writer is not None:
+            self._flush_groups()
+            self._writer.close()
+            self._writer = None
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        if not os.path.exists(self.partial):
+            return None
+        if self.rows == 0:
+            _drop(self.partial)
+            return None
+        os.replace(self.partial, self.path)
+        return os.path.basename(self.path)
+
+
+def _plain(v):
+    return v.item() if isinstance(v, np.generic) else v
+
+
+__all__ = ["GROUPS", "ROW_GROUP_ROWS", "RecordWriter", "columns", "schema", "video_id"]
