@@ -374,7 +374,7 @@ class Pipeline:
         last_progress = 0.0
         i = 0
         time_axis = axes.index("time") if "time" in axes else None
-        host_work = bool(run.host_det) or cfg.correspondence
+        host_work = bool([f for f in cfg.features if f != "fast"]) or cfg.correspondence
         vals = np.zeros(len(axes))
         for ts, frame in items:
             ts = int(ts)

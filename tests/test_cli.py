@@ -203,3 +203,68 @@ def test_bench_quick_json(tmp_path):
     assert {r["kernel"] for r in rows} >= {"boost", "histogram"}
     p = relvis("bench", "--quick", "--device", "cpu", "--kernels", "boots")
     assert p.returncode == 2 and "boots" in one_line_error(p)
+
+
+def tiny_video(path, w=1, h=1, n=3):
+    cv2 = pytest.importorskip("cv2")
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (w, h))
+    import numpy as np
+
+    for i in range(n):
+        vw.write(np.full((h, w, 3), 40 * i % 256, np.uint8))
+    vw.release()
+    if not path.exists() or path.stat().st_size == 0:
+        pytest.skip("OpenCV could not write a tiny MJPG AVI here")
+    return path
+
+
+def test_every_failure_is_recorded(tmp_path):
+    """Each case: its exit code, one line, and (where the run began) a true summary.json."""
+    video = tiny_video(tmp_path / "v.avi", 640, 480, 5)
+    cases = [
+        (["--k", "100000"], 2, "k = 100000 needs"),  # 92 GB of window for 640x480: refused before any allocation
+        (["--max-frames", "0"], 2, "--max-frames must be >= 1"),
+        (["--max-frames", "-4"], 2, "--max-frames must be >= 1"),
+        (["--time-shift-ns", str(2**64)], 2, "shift_ns"),
+        (["--delta", "nan"], 2, "delta"),
+        (["--device", "tpu:0"], 2, "device"),
+    ]
+    for i, (extra, code, msg) in enumerate(cases):
+        out = tmp_path / f"o{i}"
+        p = relvis("run", video, "--out", out, *extra)
+        assert p.returncode == code and msg in one_line_error(p), (extra, p.stderr)
+        if (out / "summary.json").exists():  # a run that began says how it ended, listing files that exist
+            s = json.loads((out / "summary.json").read_text())
+            assert s["stopped"] == "error" and msg.split()[0] in s["error"]
+            assert all((out / f).exists() for f in s["outputs"])
+
+
+def test_features_on_a_frame_too_small_for_the_detector(tmp_path):
+    video = tiny_video(tmp_path / "v.avi", 1, 1, 3)
+    out = tmp_path / "o"
+    p = relvis("run", video, "--out", out, "--features", "orb,brisk,fast", "--device", "cpu", "--no-plots")
+    assert p.returncode == 0, p.stderr
+    t = pq.read_table(out / "frames.parquet").to_pydict()
+    assert t["orb_count"] == [0, 0, 0] and t["brisk_count"] == [0, 0, 0] and t["fast_count"] == [0, 0, 0]
+
+
+def test_correspondence_when_the_first_batch_has_no_vanishing_point(tmp_path):
+    video = tiny_video(tmp_path / "v.avi", 64, 48, 40)  # flat frames: never a vanishing point
+    out = tmp_path / "o"
+    p = relvis("run", video, "--out", out, "--correspondence", "--device", "cpu", "--no-plots")
+    assert p.returncode == 0, p.stderr
+    schema = pq.read_schema(out / "frames.parquet")
+    assert str(schema.field("vp_x").type) == "double" and schema.field("vp_x").nullable
+    t = pq.read_table(out / "frames.parquet").to_pydict()
+    assert t["vp_found"] == [False] * 40 and t["vp_x"] == [None] * 40
+
+
+def test_missing_decoder_extra_is_one_line(tmp_path):
+    video = tiny_video(tmp_path / "v.avi", 64, 48, 3)
+    # a PyAV that cannot be imported, whatever is installed
+    block = tmp_path / "block"
+    block.mkdir()
+    (block / "av.py").write_text("raise ImportError('No module named av')\n")
+    env = {**os.environ, "PYTHONPATH": f"{block}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    p = relvis("run", video, "--out", tmp_path / "o", "--backend", "pyav", env=env)
+    assert p.returncode == 2 and "relvis-warp[video]" in one_line_error(p) or "pip install" in p.stderr, p.stderr
