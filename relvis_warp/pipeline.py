@@ -467,7 +467,8 @@ class Pipeline:
 
                         ks = tuple(range(1, min(4, first.shape[0]) + 1))
                         # the same FAST as the fast_count column: threshold and suppression of the run
-                        params = {"fast": {"threshold": cfg.fast_threshold, "nonmaxSuppression": True}}
+                        params = {"fast": {"threshold": cfg.fast_threshold, "nonmaxSuppression": True}} \
+                            if "fast" in cfg.features else None
                         density = feature_density(first, ks=ks, detectors=list(cfg.features), params=params,
                                                   device=self.device)
                         s.feature_density = density.to_dict()

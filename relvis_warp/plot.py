@@ -157,6 +157,13 @@ def schlingel(points, path, *, form: str = "unrestricted", labels=None, title=No
 __all__ = ["schlingel"]
 
 
+def _save(canvas, fig, out: str, name: str) -> None:
+    """A PNG under its final name only when complete: written as NAME.partial, then renamed."""
+    tmp = os.path.join(out, name + ".partial")
+    canvas(fig).print_png(tmp)
+    os.replace(tmp, os.path.join(out, name))
+
+
 _CHANNEL_COLORS = {"b": "#1f5fa8", "g": "#2a8a3e", "r": "#c8321e", "a": "#555555", "gray": "#222222"}
 
 
@@ -205,7 +212,7 @@ def stream_plots(out: str, summary, snap: dict | None) -> list[str]:
         ax3.set_ylabel("green ratio (Fig. 28)")
         ax3.set_xlabel("frame")
         fig.tight_layout()
-        FigureCanvasAgg(fig).print_png(os.path.join(out, "histograms.png"))
+        _save(FigureCanvasAgg, fig, out, "histograms.png")
         written.append("histograms.png")
     if snap is not None:
         maps = snap["maps"]
@@ -225,7 +232,7 @@ def stream_plots(out: str, summary, snap: dict | None) -> list[str]:
             ax.axis("off")
         fig.suptitle(f"Frame {snap['index'] - 1}: superimposition and sensor maps (Eq. 48, 56)", fontsize=10)
         fig.tight_layout()
-        FigureCanvasAgg(fig).print_png(os.path.join(out, "snapshot.png"))
+        _save(FigureCanvasAgg, fig, out, "snapshot.png")
         written.append("snapshot.png")
     return written
 
@@ -240,15 +247,17 @@ def feature_plots(out: str, density, corr) -> list[str]:
         ax = fig.add_subplot(1, 1, 1)
         mean = density.mean()
         for d, name in enumerate(density.detectors):
+            par = (getattr(density, "params", None) or {}).get(name, {})
+            label = f"{name} (threshold {par['threshold']})" if name == "fast" and "threshold" in par else name
             ax.plot(density.ks, mean[d], marker=_MARKERS[d % len(_MARKERS)], color=_COLORS[d % len(_COLORS)],
-                    label=name)
+                    label=label)
         ax.set_xlabel("k (frames superimposed; k = 1 is the original frame)")
         ax.set_ylabel("features per frame (mean)")
         ax.set_xticks(list(density.ks))
         ax.set_title("Feature density against superimposition (Fig. 16-18)")
         ax.legend()
         fig.tight_layout()
-        FigureCanvasAgg(fig).print_png(os.path.join(out, "feature_density.png"))
+        _save(FigureCanvasAgg, fig, out, "feature_density.png")
         written.append("feature_density.png")
     if corr is not None:
         p1, p2, vp, frame, index = corr
@@ -270,6 +279,6 @@ def feature_plots(out: str, density, corr) -> list[str]:
         ax.set_title(f"Frame {index}: correspondences and the vanishing point (Fig. 19-20)"
                      + ("" if vp.found else f": no vanishing point ({vp.reason})"), fontsize=9)
         fig.tight_layout()
-        FigureCanvasAgg(fig).print_png(os.path.join(out, "correspondence.png"))
+        _save(FigureCanvasAgg, fig, out, "correspondence.png")
         written.append("correspondence.png")
     return written
