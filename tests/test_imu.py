@@ -22,6 +22,7 @@ from relvis_warp.io import (
     read_phone_imu,
     read_xio_imu,
 )
+from relvis_warp.io.imu import parse_columns, parse_units
 
 PHONE = os.path.join(DATA, "phone-walk", "imu.csv")
 XIO = os.path.join(DATA, "xio-fusion", "sensor_data.csv")
@@ -267,6 +268,73 @@ def test_auto_format_detection(tmp_path):
         read_imu(p)
 
 
+def test_read_imu_auto_reads_every_format(tmp_path):
+    files = {
+        "phone": phone_file(tmp_path, [row(1), row(2)]),
+        "asl": write(tmp_path, ASL_HEADER + "\n1,0,0,0,0,0,9.8\n2,0,0,0,0,0,9.8\n", "asl.csv"),
+        "xio": write(tmp_path, "Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),"
+                     "Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g)\n0,0,0,0,0,0,1\n0.01,0,0,0,0,0,1\n",
+                     "xio.csv"),
+    }
+    for fmt, p in files.items():
+        for how in ("auto", "AUTO"):
+            log = read_imu(p, format=how)
+            assert log.provenance["format"] == fmt and len(log) == 2
+        assert read_imu(p, columns=None, units=None, delimiter=None).provenance["format"] == fmt  # None: not given
+
+
+def test_read_imu_csv_with_a_column_mapping(tmp_path):
+    p = write(tmp_path, "time,gx,gy,gz\n0.00,1,2,3\n0.01,4,5,6\n", "g.csv")
+    cols = parse_columns("t=time,gyro_x=gx,gyro_y=gy,gyro_z=gz")
+    for fmt in ("csv", "auto"):  # auto with columns: the csv reader
+        log = read_imu(p, format=fmt, columns=cols, units=parse_units("t=s,gyro=deg/s"))
+        assert log.provenance["format"] == "csv" and log.provenance["columns"] == cols
+        np.testing.assert_array_equal(log.t_ns, [0, 10_000_000])
+        np.testing.assert_allclose(log.gyro[1], np.radians([4, 5, 6]), rtol=1e-15)
+    with pytest.raises(InputError, match=r"g\.csv: format 'csv' needs columns"):
+        read_imu(p, format="csv")
+    with pytest.raises(InputError, match=r"format 'phone' has fixed columns and units; columns only apply"):
+        read_imu(phone_file(tmp_path, [row(1)]), format="phone", columns=cols)
+    with pytest.raises(TypeError, match="colums"):
+        read_imu(p, format="csv", colums=cols)
+
+
+def test_parse_columns():
+    assert parse_columns(" t = Time (s) ,gyro_x=Gyroscope X (deg/s),gyro_y=gy,gyro_z=a=b") == {
+        "t": "Time (s)", "gyro_x": "Gyroscope X (deg/s)", "gyro_y": "gy", "gyro_z": "a=b"}  # split at the first =
+    full = "t=t,accel_x=ax,accel_y=ay,accel_z=az,mag_x=mx,mag_y=my,mag_z=mz"
+    assert list(parse_columns(full)) == ["t", "accel_x", "accel_y", "accel_z", "mag_x", "mag_y", "mag_z"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("", "expected key=value pairs"),
+    (None, "expected key=value pairs"),
+    ("t=time,gyro_x", r"expected key=value .*\(value 'gyro_x'\)"),
+    ("t=time,=gx", r"\(value '=gx'\)"),
+    ("t=time,gyro_x=", r"\(value 'gyro_x='\)"),
+    ("t=time,,gyro_x=gx", r"\(value ''\)"),
+    ("t=a,t=b,gyro_x=gx,gyro_y=gy,gyro_z=gz", "'t' is given twice"),
+    ("t=time,speed=v,gyro_x=gx,gyro_y=gy,gyro_z=gz", "unknown column key 'speed'"),
+    ("gyro_x=gx,gyro_y=gy,gyro_z=gz", "must map 't'"),
+    ("t=time,gyro_x=gx,gyro_y=gy", "part of the gyro: add gyro_z"),
+    ("t=time", "no sensor"),
+])
+def test_parse_columns_errors(text, match):
+    with pytest.raises(InputError, match=match) as e:
+        parse_columns(text)
+    assert "\n" not in str(e.value)
+
+
+def test_parse_units():
+    assert parse_units("t=ms, gyro=deg/s,accel=g,mag=µT") == {"t": "ms", "gyro": "deg/s", "accel": "g", "mag": "µT"}
+    with pytest.raises(InputError, match="unknown gyro unit 'rpm'"):
+        parse_units("gyro=rpm")
+    with pytest.raises(InputError, match="unknown unit key 'speed'"):
+        parse_units("speed=m/s")
+    with pytest.raises(InputError, match=r"IMU units: expected key=value .*\(value 'ms'\)"):
+        parse_units("ms")
+
+
 # --------------------------------------------------------------------------------------------------------------
 # bad input, one test per case
 
@@ -407,10 +475,15 @@ def test_cut_off_last_line_dropped_with_warning(tmp_path):
         read_phone_imu(p)
 
 
-def test_time_out_of_int64_range(tmp_path):
-    p = write(tmp_path, "t,gx,gy,gz\n1e30,0,0,0\n")
-    with pytest.raises(InputError, match=r":2: column 't': time out of the int64 nanosecond range"):
+@pytest.mark.parametrize("cell", ["1e30", "1e999999", "-1e999999999", "9223372036.854775808"])
+def test_time_out_of_int64_range(tmp_path, cell):
+    """Any finite number past int64 ns is out of range, however large its exponent (1e999999 used to overflow the
+    decimal context to Infinity: an OverflowError; a huge exponent is rejected before building the integer)."""
+    p = write(tmp_path, f"t,gx,gy,gz\n1,0,0,0\n{cell},0,0,0\n")
+    t0 = time.perf_counter()
+    with pytest.raises(InputError, match=rf":3: column 't': time out of the int64 nanosecond range .*{cell}"):
         read_csv_imu(p, columns={"t": "t", "gyro_x": "gx", "gyro_y": "gy", "gyro_z": "gz"}, units={"t": "s"})
+    assert time.perf_counter() - t0 < 1
 
 
 def test_100k_rows_is_fast(tmp_path):

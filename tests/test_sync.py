@@ -241,6 +241,32 @@ def test_frames_csv_errors(tmp_path):
         frame_timestamps_from_csv(p, reference="middle")
 
 
+@pytest.mark.parametrize("n, match", [("1.5", "not a frame number"), ("2e0", "not a frame number"),
+                                      ("-1", "frame numbers are >= 0"), ("1_0", "not a frame number"),
+                                      ("\u0661", "not a frame number"), ("9" * 5000, "not a frame number"),
+                                      ("9223372036854775808", "not a frame number")])
+def test_frames_csv_frame_number_must_be_a_whole_number(tmp_path, n, match):
+    """Frame numbers are read as integers, not times: 1.5 used to be rounded to frame 2."""
+    p = frames_file(tmp_path, [frow(1000, 0), frow(2000, n)])
+    with pytest.raises(InputError, match=rf"frames\.csv:3: column 'frame_number': {match}"):
+        frame_timestamps_from_csv(p)
+
+
+@pytest.mark.parametrize("cell", ["1e999999999", "9223372036854775808", "1e19"])
+def test_frames_csv_time_out_of_range(tmp_path, cell):
+    p = frames_file(tmp_path, [frow(1000, 0), frow(2000, 1, exposure=cell)])
+    with pytest.raises(InputError, match=r":3: column 'exposure_ns': time out of the int64 nanosecond range"):
+        frame_timestamps_from_csv(p, reference="exposure_mid")
+
+
+def test_frames_csv_reference_sum_out_of_range(tmp_path):
+    """t + exposure / 2 past int64 used to wrap around silently."""
+    p = frames_file(tmp_path, [frow(1000, 0), frow(9_223_372_036_854_775_000, 1, exposure=10_000)])
+    assert frame_timestamps_from_csv(p)[1][-1] == 9_223_372_036_854_775_000
+    with pytest.raises(InputError, match=r":3: column 'exposure_ns': timestamp plus exposure is out of the int64"):
+        frame_timestamps_from_csv(p, reference="exposure_mid")
+
+
 def test_frames_csv_repeated_frame_number(tmp_path):
     p = frames_file(tmp_path, [frow(1000, 4), frow(2000, 5), frow(3000, 4)])
     with pytest.raises(InputError, match=r":4: column 'frame_number': frame number repeats \(1 repeats\) "

@@ -329,16 +329,25 @@ def test_opencv_timestamps_fall_back_to_index_over_fps(tmp_path, monkeypatch):
         assert [t for t, _ in s] == [80_000_000, 160_000_000]
 
 
-def test_container_timestamps_that_go_back(tmp_path, monkeypatch):
+def test_container_timestamps_that_go_back_are_repaired(tmp_path, monkeypatch):
+    """A step back, a repeat or a missing (0 ms) timestamp after the first frames: repaired from the frame rate
+    (10 fps here), one warning per pass with the count, every frame yielded, strictly increasing."""
     path = write_avi(tmp_path / "back.avi", n=6)
-    monkeypatch.setattr(_FakeCapture, "script", [0.0, 100.0, 200.0, 150.0, 400.0, 500.0])
+    monkeypatch.setattr(_FakeCapture, "script", [0.0, 100.0, 200.0, 150.0, 400.0, 400.0])
     monkeypatch.setattr(V.cv2, "VideoCapture", _FakeCapture)
     s = VideoSource(path)
     assert s.info()["timestamps"] == "container"
-    it = iter(s)
-    assert [next(it)[0] for _ in range(3)] == [0, 100_000_000, 200_000_000]
-    with pytest.raises(InputError, match=r"back\.avi: .*stop increasing at frame 3 \(150000000 ns after 200000000"):
-        next(it)
+    with pytest.warns(RelvisWarning, match=r"back\.avi: 2 of the 6 frames decoded .*did not increase \(first: frame 3, "
+                      r"150000000 ns after 200000000 ns\); repaired from the frame rate \(10 fps\)"):
+        got = [t for t, _ in s]
+    assert got == [0, 100_000_000, 200_000_000, 300_000_000, 400_000_000, 500_000_000]
+    assert s.info()["timestamps_repaired"] == 2 and s.ended_early is None
+    with pytest.warns(RelvisWarning, match="2 of the 6 frames"):  # a selection gets the same times
+        assert [(i, t) for i, t, _ in VideoSource(path, start=3, step=2).iter_indexed()] == [
+            (3, 300_000_000), (5, 500_000_000)]
+    monkeypatch.setattr(_FakeCapture, "script", [0.0, 100.0, 200.0, 300.0, 400.0, 0.0])  # the flushed last frame
+    with pytest.warns(RelvisWarning, match=r"1 of the 6 frames .*frame 5, 0 ns after 400000000 ns"):
+        assert [t for t, _ in VideoSource(path)][-1] == 500_000_000
     s.close()
 
 
@@ -436,6 +445,67 @@ def test_image_sequence_bad_csv(tmp_path):
     (tmp_path / "e" / "data.csv").write_text("#timestamp [ns],filename\n")
     with pytest.raises(SourceError, match="lists no images"):
         ImageSequence(tmp_path / "e")
+
+
+@pytest.mark.parametrize("cell, match", [
+    ("1e99999999", "out of the int64 range"),  # used to build a hundred-million-digit integer (a hang)
+    ("99999999999999999999", "out of the int64 range"),  # used to overflow numpy later
+    ("12.5", "not an integer"),
+    ("x17", "not an integer"),
+])
+def test_image_sequence_bad_timestamp(tmp_path, cell, match):
+    root = write_sequence(tmp_path / "t", [(4, 4)] * 2)
+    csv = root / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join([lines[0], lines[1], cell + "," + lines[2].split(",")[1]]) + "\n")
+    with pytest.raises(InputError, match=rf"data\.csv:3: column 'timestamp \[ns\]': {match}"):
+        ImageSequence(root)
+
+
+def test_image_sequence_damaged_first_row_is_not_a_header(tmp_path):
+    """Only the first line may be a header without '#': a damaged first row after one is an error, not skipped."""
+    root = write_sequence(tmp_path / "h", [(4, 4)] * 3)
+    csv = root / "cam0" / "data.csv"
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join([lines[0], "x" + lines[1][1:], *lines[2:]]) + "\n")
+    with pytest.raises(InputError, match=r"data\.csv:2: column 'timestamp \[ns\]': not an integer"):
+        ImageSequence(root)
+    csv.write_text("\n".join(["timestamp,filename", *lines[1:]]) + "\n")  # a header without '#' is fine
+    assert ImageSequence(root).frame_count == 3
+
+
+def test_image_sequence_malformed_csv(tmp_path):
+    root = write_sequence(tmp_path / "q", [(4, 4)] * 2)
+    csv = root / "cam0" / "data.csv"
+    csv.write_text(csv.read_text() + '"' + "x" * 200_000 + "\n")  # an open quote: a field past csv's limit
+    with pytest.raises(InputError, match=r"data\.csv:\d+: malformed CSV \(field larger than field limit"):
+        ImageSequence(root)
+    lines = csv.read_text().splitlines()[:3]
+    csv.write_text('\n'.join([lines[0], '"1","a\nb"', lines[1], "2,c.png"]) + "\n")  # a cell over two lines
+    with pytest.raises(InputError, match=r"data\.csv:5: timestamps do not increase: 2 after"):
+        ImageSequence(root)  # the line number is the file's line, not the row's
+
+
+def test_repair_without_a_frame_rate_uses_the_mean_interval(tmp_path, monkeypatch):
+    path = write_avi(tmp_path / "norate.avi", n=5)
+    meta = V._CvReader.meta
+    monkeypatch.setattr(V._CvReader, "meta", lambda self: {**meta(self), "fps": None})
+    monkeypatch.setattr(_FakeCapture, "script", [0.0, 40.0, 80.0, 80.0, 0.0])
+    monkeypatch.setattr(V.cv2, "VideoCapture", _FakeCapture)
+    with pytest.warns(RelvisWarning, match=r"2 of the 5 frames .*frame 3, 80000000 ns after 80000000 ns\); "
+                      r"repaired from the mean frame interval$"):
+        assert [t for t, _ in VideoSource(path)] == [0, 40_000_000, 80_000_000, 120_000_000, 160_000_000]
+
+
+def test_no_timestamps_and_no_rate_says_what_to_pass(tmp_path, monkeypatch):
+    path = write_avi(tmp_path / "norate.avi", n=3)
+    meta = V._CvReader.meta
+    monkeypatch.setattr(V._CvReader, "meta", lambda self: {**meta(self), "fps": None})
+    monkeypatch.setattr(V.cv2, "VideoCapture", _FakeCapture)
+    with pytest.raises(SourceError, match=r"norate\.avi: the container gives neither frame timestamps nor a frame "
+                                          r"rate; pass a frames CSV \(--frames-csv\)$") as e:
+        VideoSource(path)
+    assert "with_frame_timestamps" not in str(e.value)
 
 
 # --- memory -------------------------------------------------------------------------------------------------------

@@ -4,7 +4,8 @@ After loading, every log is SI with int64 nanosecond timestamps (CONVENTIONS.md,
 ``t_ns`` strictly increasing, ``gyro`` in rad/s, ``accel`` in m/s^2 (gravity included, as recorded), ``mag``
 in tesla, each ``(N, 3)`` float64 or ``None`` when the file has no such sensor.
 
-Formats (:func:`read_imu` dispatches on ``format``; ``"auto"`` looks at the header):
+Formats (:func:`read_imu` dispatches on ``format``; ``"auto"`` looks at the header, or reads ``"csv"`` when
+``columns`` are given; :func:`parse_columns` / :func:`parse_units` read the command line's ``key=value,...``):
 
 * ``"asl"`` (alias ``"euroc"``): the ASL/EuRoC ``imu0/data.csv`` layout,
   ``#timestamp [ns],w_RS_S_x [rad s^-1],...,a_RS_S_z [m s^-2]`` (:func:`read_asl_imu`).
@@ -60,6 +61,8 @@ __all__ = [
     "STANDARD_GRAVITY",
     "ImuLog",
     "detect_imu_format",
+    "parse_columns",
+    "parse_units",
     "read_asl_imu",
     "read_csv_imu",
     "read_imu",
@@ -381,7 +384,8 @@ def _parse_float(table: _Table, i: int) -> np.ndarray:
     return out
 
 
-_DEC_CTX = decimal.Context(prec=60, traps=[decimal.InvalidOperation])
+# unbounded exponents: a cell such as 1e999999999 stays a (finite, out of range) number, not an Infinity
+_DEC_CTX = decimal.Context(prec=60, Emax=decimal.MAX_EMAX, Emin=decimal.MIN_EMIN, traps=[decimal.InvalidOperation])
 
 
 def _parse_time(table: _Table, i: int, unit: str) -> tuple[np.ndarray, np.ndarray]:
@@ -410,8 +414,11 @@ def _parse_time(table: _Table, i: int, unit: str) -> tuple[np.ndarray, np.ndarra
         if not d.is_finite():
             ok[j] = False
             continue
-        v = int(d.scaleb(exp, _DEC_CTX).to_integral_value(decimal.ROUND_HALF_EVEN, _DEC_CTX))
-        if not lo <= v <= hi:
+        # int64 ns have at most 19 digits: a larger exponent would overflow the context (Infinity) or build a
+        # huge integer, so it is out of range before any conversion
+        v = None if d and d.adjusted() + exp > 19 else int(
+            d.scaleb(exp, _DEC_CTX).to_integral_value(decimal.ROUND_HALF_EVEN, _DEC_CTX))
+        if v is None or not lo <= v <= hi:
             raise InputError(f"time out of the int64 nanosecond range (unit {unit!r})", path=table.path,
                              line=int(table.lines[j]), column=table.header[i], value=s)
         out[j] = v
@@ -614,6 +621,15 @@ def read_csv_imu(path, columns: Mapping[str, str], units: Mapping[str, str] | No
         InputError: unknown column keys or units, incomplete sensors, and every bad-input case of the module
             docstring.
     """
+    _check_column_keys(columns)
+    u = _check_units(units)
+    table = _read_table(path, delimiter)
+    cols = _find_columns(table, {k: str(v).strip().lstrip("#").strip() for k, v in columns.items()})
+    return _build_log(table, cols, u, "csv")
+
+
+def _check_column_keys(columns) -> None:
+    """A column mapping names 't' and every axis of at least one sensor, and nothing else."""
     if not isinstance(columns, Mapping) or "t" not in columns:
         raise InputError("columns must map 't' (and sensor axes such as 'gyro_x') to header names", value=columns)
     unknown = [k for k in columns if k != "t" and k not in AXES]
@@ -627,14 +643,54 @@ def read_csv_imu(path, columns: Mapping[str, str], units: Mapping[str, str] | No
             raise InputError(f"columns name only part of the {s}: add {lacking}")
     if not any(f"{s}_x" in columns for s in SENSORS):
         raise InputError("columns name no sensor: give all three axes of gyro, accel or mag")
-    u = _check_units(units)
-    table = _read_table(path, delimiter)
-    cols = _find_columns(table, {k: str(v).strip().lstrip("#").strip() for k, v in columns.items()})
-    return _build_log(table, cols, u, "csv")
+
+
+def _parse_pairs(text, what: str, example: str) -> dict[str, str]:
+    """``key=value,key=value`` -> dict, keys and values stripped; an InputError for anything else."""
+    if not isinstance(text, str) or not text.strip():
+        raise InputError(f"{what}: expected key=value pairs separated by commas (e.g. {example})", value=text)
+    out: dict[str, str] = {}
+    for item in text.split(","):
+        key, eq, value = (part.strip() for part in item.partition("="))
+        if not eq or not key or not value:
+            raise InputError(f"{what}: expected key=value (e.g. {example})", value=item.strip())
+        if key in out:
+            raise InputError(f"{what}: {key!r} is given twice", value=text)
+        out[key] = value
+    return out
+
+
+def parse_columns(text: str) -> dict[str, str]:
+    """Parse the command-line column mapping ``t=time,gyro_x=gx,gyro_y=gy,gyro_z=gz`` for :func:`read_csv_imu`.
+
+    Keys are ``t`` and axis names (:data:`AXES`); values are header names (taken after the first ``=``, spaces
+    around both stripped; a header name cannot contain a comma). The result names ``t`` and all three axes of at
+    least one sensor, as :func:`read_csv_imu` needs.
+
+    Raises:
+        InputError: empty text, an item without ``key=value``, a key given twice, an unknown key, ``t`` missing,
+            only part of a sensor's axes, or no sensor.
+    """
+    columns = _parse_pairs(text, "IMU columns", "t=time,gyro_x=gx,gyro_y=gy,gyro_z=gz")
+    _check_column_keys(columns)
+    return columns
+
+
+def parse_units(text: str) -> dict[str, str]:
+    """Parse the command-line units ``t=s,gyro=deg/s,accel=g,mag=uT`` for :func:`read_csv_imu` (keys ``t``,
+    ``gyro``, ``accel``, ``mag``; unit names as :func:`read_csv_imu` lists them).
+
+    Raises:
+        InputError: bad syntax (as :func:`parse_columns`), an unknown key or unit name.
+    """
+    units = _parse_pairs(text, "IMU units", "t=s,gyro=deg/s,accel=g")
+    _check_units(units)
+    return units
 
 
 _READERS = {"asl": read_asl_imu, "euroc": read_asl_imu, "phone": read_phone_imu, "xio": read_xio_imu,
             "csv": read_csv_imu}
+_CSV_OPTIONS = ("columns", "units", "delimiter")
 
 
 def detect_imu_format(path) -> str:
@@ -673,18 +729,33 @@ def detect_imu_format(path) -> str:
 
 
 def read_imu(path, format: str = "auto", **kw) -> ImuLog:
-    """Read an IMU log in one of :data:`FORMATS` (``"auto"``: :func:`detect_imu_format`).
+    """Read an IMU log in one of :data:`FORMATS` or ``"auto"``.
 
-    ``**kw`` go to the reader: ``columns``, ``units``, ``delimiter`` for ``"csv"`` (:func:`read_csv_imu`);
-    the other formats take none.
+    ``"auto"`` (the default) reads the header with :func:`detect_imu_format` (asl, phone or xio), unless
+    ``columns`` is given: then the file is read as ``"csv"``. ``columns``, ``units`` and ``delimiter`` go to
+    :func:`read_csv_imu` (``columns`` as a mapping, e.g. from :func:`parse_columns`); a keyword left at None
+    counts as not given, so a caller can always pass all three.
 
     Raises:
-        InputError: an unknown format name, and everything the reader raises.
+        InputError: an unknown format name, ``columns``/``units``/``delimiter`` for a format other than csv,
+            csv without ``columns``, and everything the reader raises.
+        TypeError: a keyword argument no reader takes.
     """
+    unknown = sorted(set(kw) - set(_CSV_OPTIONS))
+    if unknown:
+        raise TypeError(f"read_imu() got unexpected keyword argument(s) {', '.join(unknown)}; the csv format takes "
+                        f"{', '.join(_CSV_OPTIONS)}")
+    kw = {k: v for k, v in kw.items() if v is not None}
     fmt = format.lower() if isinstance(format, str) else format
     if fmt == "auto":
-        fmt = detect_imu_format(path)
+        fmt = "csv" if "columns" in kw else detect_imu_format(path)
     reader = _READERS.get(fmt) if isinstance(fmt, str) else None
     if reader is None:
         raise InputError(f"unknown IMU format {format!r}; expected one of auto, {', '.join(FORMATS)}", path=path)
+    if fmt != "csv" and kw:
+        raise InputError(f"format {fmt!r} has fixed columns and units; {', '.join(kw)} only apply to format 'csv'",
+                         path=path)
+    if fmt == "csv" and "columns" not in kw:
+        raise InputError("format 'csv' needs columns (which header names t and the sensor axes, e.g. "
+                         "t=time,gyro_x=gx,gyro_y=gy,gyro_z=gz)", path=path)
     return reader(path, **kw)

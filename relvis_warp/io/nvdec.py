@@ -6,10 +6,11 @@ converts each frame on the device with :func:`relvis_warp.color.nv12_to_bgr` int
 (BGR, or RGB with ``order="rgb"``); no frame passes through host memory. It is meant to be a drop-in for the OpenCV
 backend: the frame count, nominal fps and rotation tag are read with OpenCV (no frame is decoded for that), the
 timestamps follow OpenCV's rule for ``CAP_PROP_POS_MSEC`` from the same container pts, and the pass over the stream
-(``start``/``stop``/``step``, the container-pts-or-index/fps decision, the early-end warning) is VideoSource's own
-code, so timestamps and counts are those of ``VideoSource(path, "opencv")``. ``benchmarks/gpu/nvdec_check.py``
-measures exactly that on a GPU: decode-only frames/s (NvdecSource, the bare PyNvVideoCodec loop, OpenCV), the
-count and timestamp equality, and per-frame mean / 99th-percentile absolute differences against OpenCV's frames.
+(``start``/``stop``/``step``, the container-pts-or-index/fps decision, the repair of timestamps that do not increase,
+the early-end warning) is VideoSource's own code, so timestamps and counts are those of ``VideoSource(path, "opencv")``.
+``benchmarks/gpu/nvdec_check.py`` measures exactly that on a GPU: decode-only frames/s (NvdecSource, the bare
+PyNvVideoCodec loop, OpenCV), the count and timestamp equality, and per-frame mean / 99th-percentile absolute
+differences against OpenCV's frames.
 
 Colour: NV12 of 8-bit 4:2:0 streams only (10-bit or 4:2:2 / 4:4:4 streams raise :class:`NvdecUnsupported`, a
 :class:`~relvis_warp.errors.SourceError`, at open). The matrix and range follow ``color``: ``"opencv"`` (default)
@@ -578,6 +579,7 @@ class NvdecSource(FrameSource):
         d = super().info()
         d.update(self._meta)
         d["timestamps"] = self._ts_mode
+        d["timestamps_repaired"] = self._ts_repaired
         return d
 
     def close(self) -> None:

@@ -272,6 +272,29 @@ FRAME_REFERENCES = ("start", "exposure_mid", "frame_mid")
 """Which instant of a frame :func:`frame_timestamps_from_csv` returns (see there)."""
 
 
+def _frame_numbers(table, i: int) -> np.ndarray:
+    """Column ``i`` as int64 frame numbers: whole numbers >= 0 written as integers, else an InputError at the cell
+    (read as a time, ``1.5`` would be rounded to frame 2)."""
+    out = np.empty(len(table.rows), dtype=np.int64)
+    for j, row in enumerate(table.rows):
+        text = row[i].strip()
+        try:
+            v = int(text) if text.isascii() else None  # int() also reads '١٢' and '1_2'
+        except ValueError:
+            v = None
+        if v is None or "_" in text or not 0 <= v < 2**63:
+            if not text:
+                problem = "missing or non-finite value"
+            elif v is not None and v < 0:
+                problem = "frame numbers are >= 0"
+            else:
+                problem = "not a frame number (a whole number >= 0)"
+            raise InputError(problem, path=table.path, line=int(table.lines[j]), column=table.header[i],
+                             value=row[i])
+        out[j] = v
+    return out
+
+
 def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.ndarray, np.ndarray]:
     """Read a per-frame log (phone-walk's ``frames.csv``) into ``(frame_number, timestamp_ns)`` int64 arrays.
 
@@ -286,8 +309,9 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
             ``"frame_mid"`` adds ``(exposure_ns + readout_ns) / 2`` (the middle of the middle row's exposure
             under a rolling shutter), the instant that best represents the whole frame.
     Raises:
-        InputError: unreadable file, missing columns, non-numeric or empty cells, timestamps not strictly
-            increasing or frame numbers repeated (each naming the line), an unknown ``reference``.
+        InputError: unreadable file, missing columns, non-numeric or empty cells, a frame number that is not a
+            whole number >= 0, a time outside int64 nanoseconds, timestamps not strictly increasing or frame
+            numbers repeated (each naming the line and column), an unknown ``reference``.
     """
     if reference not in FRAME_REFERENCES:
         raise InputError(f"unknown frame time reference {reference!r}; expected one of {', '.join(FRAME_REFERENCES)}")
@@ -307,12 +331,22 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
                              column=wanted[key], value=table.rows[j][cols[key]])
         return v
 
+    def plus(t, offset, key):
+        # int64 wraps silently: a sum past its range is reported at its first row
+        big = np.iinfo(np.int64)
+        over = np.flatnonzero(((offset > 0) & (t > big.max - offset)) | ((offset < 0) & (t < big.min - offset)))
+        if over.size:
+            j = int(over[0])
+            raise InputError(f"timestamp plus {key} is out of the int64 nanosecond range", path=table.path,
+                             line=int(table.lines[j]), column=wanted[key], value=table.rows[j][cols[key]])
+        return t + offset
+
     t = ints("t")
-    num = ints("n")
+    num = _frame_numbers(table, cols["n"])
     if reference == "exposure_mid":
-        t = t + ints("exposure") // 2
+        t = plus(t, ints("exposure") // 2, "exposure")
     elif reference == "frame_mid":
-        t = t + (ints("exposure") + ints("readout")) // 2
+        t = plus(t, plus(ints("exposure"), ints("readout"), "readout") // 2, "exposure")
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         j = int(bad[0]) + 1

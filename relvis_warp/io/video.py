@@ -16,10 +16,16 @@ is reopened). ``start``/``stop``/``step`` select container frames ``range(start,
   ``av`` package, threaded decoding). :func:`open_source` also takes ``"nvdec"``
   (:class:`relvis_warp.io.nvdec.NvdecSource`: NVDEC decoding, frames as ``wp.array`` s on the CUDA device, the same
   timestamps and counts as ``"opencv"``) and ``"auto"`` (nvdec on a CUDA device when PyNvVideoCodec imports).
-  Timestamps are the presentation timestamps relative to the stream's start
-  (OpenCV's ``CAP_PROP_POS_MSEC``; PyAV's ``(pts - start_time) * time_base``, exact), in ns. When the container
-  gives none (no pts, or the first frames do not increase), they are ``round(index * 1e9 / fps)`` and
-  ``info()["timestamps"]`` says ``"index/fps"`` instead of ``"container"``.
+  Timestamps are the presentation timestamps relative to the stream's start, in presentation order
+  (OpenCV's ``CAP_PROP_POS_MSEC``; PyAV's decoded frames' ``(pts - start_time) * time_base``, exact, handed out in
+  increasing order over a few frames, since an AVI's pts are FFmpeg's per-packet guesses in decode order), in ns.
+  When the container gives none (the container's first two frames lack one or do not increase), they are
+  ``round(index * 1e9 / fps)`` and ``info()["timestamps"]`` says ``"index/fps"`` instead of ``"container"``.
+  A later frame whose container timestamp is missing or does not increase (OpenCV reports the flushed last
+  frame of a B-frame AVI at 0 ms; a muxer repeated the last pts) is repaired to the last container timestamp plus
+  the frames since at the frame rate; one :class:`~relvis_warp.errors.RelvisWarning` at the end of the pass says
+  how many (``info()["timestamps_repaired"]``). Timestamps strictly increase, and for a clean file both backends
+  give the same.
 * :class:`ImageSequence`: ``<dir>/cam0/data.csv`` (``#timestamp [ns],filename``) with images in
   ``<dir>/cam0/data/``; timestamps from the CSV; pixels as stored (``cv2.IMREAD_UNCHANGED``, no EXIF rotation).
 * :class:`MemorySource`: a ``(T, H, W[, C])`` stack or a list of frames (yielded as views, not copies).
@@ -39,8 +45,8 @@ cannot be opened or read) or :class:`~relvis_warp.errors.InputError` (bad conten
 * a frame whose shape differs from the first frame's: ``InputError`` naming both shapes, raised when that frame
   is reached (the frames before were yielded). Caveat: OpenCV's FFmpeg backend scales frames after a mid-stream
   resolution change to the first size itself, so only the PyAV backend (and image sequences, lists) can see one.
-* container timestamps that stop increasing after the first frames: ``InputError`` (use
-  :func:`with_frame_timestamps` with a clean log).
+* container timestamps that stop increasing after the first frames: repaired with a warning (above), not an
+  error; a container with neither timestamps nor a frame rate: ``SourceError`` at open (pass a frames CSV).
 * an image sequence whose CSV lists a missing image: ``SourceError`` at open naming it (and how many are
   missing); an image that cannot be decoded: ``SourceError`` when reached; non-8-bit images: ``InputError``.
 * a frames CSV that is missing, lacks a column, has unparsable or repeated values or timestamps that do not
@@ -54,8 +60,10 @@ from __future__ import annotations
 
 import csv
 import decimal
+import heapq
 import math
 import os
+from collections import deque
 from collections.abc import Iterator
 from fractions import Fraction
 
@@ -86,6 +94,9 @@ CPU_BACKENDS = ("opencv", "pyav")
 """The decoders :class:`VideoSource` itself takes."""
 
 CHANNELS = (1, 3)
+
+_PTS_LOOKAHEAD = 4
+"""Decoded frames the pyav reader holds ahead to hand out pts in increasing order (more than a B-frame run)."""
 
 
 def _fspath(path) -> str:
@@ -119,6 +130,21 @@ def _ns_from_seconds(t: Fraction) -> int:
     return (t.numerator * 2 + t.denominator) // (2 * t.denominator)
 
 
+def _or_none(get):
+    """``get()``, or None where a damaged container's value cannot be read (a zero denominator, a tag that is not
+    UTF-8: UnicodeDecodeError is a ValueError)."""
+    try:
+        return get()
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+        return None
+
+
+def _fraction(get) -> Fraction | None:
+    """``get()`` as a positive rational (PyAV's time base or frame rate), or None."""
+    v = _or_none(lambda: Fraction(get()))
+    return v if v is not None and v > 0 else None
+
+
 def _rate(fps) -> Fraction | None:
     """A positive finite frame rate as an exact Fraction, or None."""
     if fps is None:
@@ -148,6 +174,7 @@ class FrameSource:
         self._frame_count: int | None = None
         self._start, self._stop, self._step = 0, None, 1
         self._ended_early: str | None = None
+        self._ts_repaired = 0  # container timestamps repaired in the last complete pass
 
     @property
     def ended_early(self) -> str | None:
@@ -268,14 +295,20 @@ class _CvReader:
         self.cap, self.path, self.ts, self.errors = cap, path, None, []
 
     def grab(self) -> bool:
-        if not self.cap.grab():
-            return False
-        ms = self.cap.get(cv2.CAP_PROP_POS_MSEC)
-        self.ts = int(round(ms * 1_000_000)) if math.isfinite(ms) and ms >= 0 else None
+        try:
+            if not self.cap.grab():
+                return False
+        except cv2.error as e:
+            raise SourceError(f"OpenCV failed to decode a frame: {' '.join(str(e).split())}", path=self.path) from e
+        ns = self.cap.get(cv2.CAP_PROP_POS_MSEC) * 1_000_000
+        self.ts = int(round(ns)) if math.isfinite(ns) and 0 <= ns < 2**63 else None  # a damaged pts: none
         return True
 
     def retrieve(self) -> np.ndarray:
-        ok, frame = self.cap.retrieve()
+        try:
+            ok, frame = self.cap.retrieve()
+        except cv2.error as e:
+            raise SourceError(f"OpenCV failed to convert a frame: {' '.join(str(e).split())}", path=self.path) from e
         if not ok or frame is None:
             raise SourceError("OpenCV decoded a frame but could not convert it", path=self.path)
         if frame.ndim == 2:
@@ -287,7 +320,8 @@ class _CvReader:
         fps, count = g(cv2.CAP_PROP_FPS), g(cv2.CAP_PROP_FRAME_COUNT)
         fps = float(fps) if math.isfinite(fps) and fps > 0 else None
         count = int(round(count)) if math.isfinite(count) and 0 < count < 2**40 else None
-        code = int(g(cv2.CAP_PROP_FOURCC))
+        code = _or_none(lambda: int(g(cv2.CAP_PROP_FOURCC))) or 0
+        code = code if -(2**31) <= code < 2**32 else 0  # four bytes, or none
         raw = code.to_bytes(4, "little", signed=code < 0)
         fourcc = raw.decode("ascii") if code and all(32 <= b < 127 for b in raw) else (hex(code) if code else None)
         return {
@@ -315,8 +349,9 @@ class _AvReader:
             raise ImportError("backend='pyav' needs PyAV (`pip install av`); the default backend is 'opencv'") from e
         self._av, self.path, self.ts, self.errors, self._frame = av, path, None, [], None
         try:
-            self.container = av.open(path)
-        except (av.error.FFmpegError, OSError) as e:
+            # metadata that is not UTF-8 (a damaged tag) would fail the open with a UnicodeDecodeError
+            self.container = av.open(path, metadata_errors="replace")
+        except (av.error.FFmpegError, OSError, ValueError) as e:
             raise SourceError(f"PyAV cannot open it as a video: {e}", path=path) from e
         if not self.container.streams.video:
             self.container.close()
@@ -324,8 +359,8 @@ class _AvReader:
         self.stream = self.container.streams.video[0]
         self.stream.thread_type = "AUTO"
         self._start_pts = self.stream.start_time or 0
-        self._tb = Fraction(self.stream.time_base) if self.stream.time_base else None
-        self._frames = self._decode()
+        self._tb = _fraction(lambda: self.stream.time_base)
+        self._frames = self._presented()
         self.rotation = 0
 
     def _record(self, e) -> None:
@@ -348,41 +383,65 @@ class _AvReader:
                 return
             try:
                 frames = packet.decode()
-            except err as e:  # a damaged packet: skip it, as FFmpeg's own tools do
+            except (err, ValueError) as e:  # a damaged packet: skip it, as FFmpeg's own tools do
                 self._record(e)
                 continue
             yield from frames
+
+    def _presented(self):
+        """``(frame, pts)`` in output order, the pts handed out in increasing order over a short look-ahead.
+
+        An AVI stores no pts: FFmpeg guesses them per packet in decode order, so a B-frame stream's pictures come
+        out in presentation order with their pts permuted (1, 2, 4, 3, 5, 7, 6, ...). The pictures are right, so
+        the k-th picture gets the smallest pts still pending; for increasing pts this changes nothing. A frame
+        without pts keeps None (the source repairs it)."""
+        window, pending = deque(), []
+        for f in self._decode():
+            window.append(f)
+            if f.pts is not None:
+                heapq.heappush(pending, f.pts)
+            if len(window) > _PTS_LOOKAHEAD:
+                f = window.popleft()
+                yield f, (heapq.heappop(pending) if f.pts is not None else None)
+        while window:
+            f = window.popleft()
+            yield f, (heapq.heappop(pending) if f.pts is not None else None)
 
     def grab(self) -> bool:
         if self._frames is None:  # closed
             return False
         try:
-            f = next(self._frames)
+            f, pts = next(self._frames)
         except StopIteration:
             return False
         self._frame = f
-        if f.pts is None or self._tb is None:
+        if pts is None or self._tb is None:
             self.ts = None
         else:
-            self.ts = _ns_from_seconds((f.pts - self._start_pts) * self._tb)
-        self.rotation = getattr(f, "rotation", 0) or 0
+            t = _ns_from_seconds((pts - self._start_pts) * self._tb)
+            self.ts = t if t >= 0 else None  # OpenCV's rule: no negative position
+        self.rotation = _or_none(lambda: f.rotation) or 0
         return True
 
     def retrieve(self) -> np.ndarray:
-        return self._frame.to_ndarray(format="bgr24")
+        try:
+            return self._frame.to_ndarray(format="bgr24")
+        except (self._av.error.FFmpegError, ValueError) as e:
+            raise SourceError(f"PyAV decoded a frame but could not convert it to BGR: {e}", path=self.path) from e
 
     def meta(self) -> dict:
         s, c = self.stream, self.container
-        rate = s.average_rate or s.guessed_rate
+        rate = _fraction(lambda: s.average_rate) or _fraction(lambda: s.guessed_rate)
         fps = float(rate) if rate else None
         if s.duration is not None and self._tb is not None:
             duration = float(s.duration * self._tb)
         else:
             duration = c.duration / 1e6 if c.duration is not None else None
+        frames = s.frames
         return {
             "fps": fps,
-            "frame_count": int(s.frames) if s.frames else None,
-            "fourcc": s.codec_context.codec_tag or None,
+            "frame_count": int(frames) if frames and 0 < frames < 2**40 else None,
+            "fourcc": _or_none(lambda: s.codec_context.codec_tag) or None,
             "codec": s.codec_context.name,
             "duration_s": duration,
             "container_format": c.format.name,
@@ -398,13 +457,79 @@ class _AvReader:
             self.container.close()
 
 
+class _Retimer:
+    """The timestamps of one pass over a container, frame by frame in output order (every decoder uses it).
+
+    ``"index/fps"`` mode: ``round(index / fps)``. ``"container"`` mode: the reader's timestamp when it is later
+    than the one given to the frame before; otherwise (none, a repeat, a step back) the frame is repaired to the
+    last container timestamp used plus the frames since at the frame rate (without one, the mean interval so
+    far), so a repeated last timestamp becomes one frame interval later and the result always strictly increases.
+    """
+
+    __slots__ = ("mode", "rate", "path", "prev", "anchor", "first", "repaired", "first_repair")
+
+    def __init__(self, mode: str, rate: Fraction | None, path: str):
+        self.mode, self.rate, self.path = mode, rate, path
+        self.prev: int | None = None  # the timestamp given to the frame before
+        self.anchor: tuple[int, int] | None = None  # (index, ns) of the last container timestamp used
+        self.first: tuple[int, int] | None = None  # (index, ns) of the first one
+        self.repaired = 0
+        self.first_repair: tuple[int, int | None, int | None] | None = None  # (index, raw, prev)
+
+    def __call__(self, index: int, raw: int | None) -> int:
+        if self.mode != "container":
+            return _ns_from_seconds(Fraction(index) / self.rate)
+        if raw is not None and (self.prev is None or raw > self.prev):
+            self.prev, self.anchor = raw, (index, raw)
+            if self.first is None:
+                self.first = self.anchor
+            return raw
+        self.repaired += 1
+        if self.first_repair is None:
+            self.first_repair = (index, raw, self.prev)
+        period = self._period(index)
+        if self.anchor is None:  # nothing to count from yet (frames before those the mode was decided on)
+            t = _ns_from_seconds(index * period)
+        else:
+            at, since = Fraction(self.anchor[1], 1_000_000_000), index - self.anchor[0]
+            grid = round(at / period)
+            if abs(at - grid * period) <= Fraction(1, 1_000_000_000):
+                # the anchor is a frame-rate multiple, rounded to ns: count from the exact multiple, so a backend
+                # that repairs gets what one that reads the exact timestamp gets
+                t = _ns_from_seconds((grid + since) * period)
+            else:
+                t = _ns_from_seconds(at + since * period)
+        if self.prev is not None:
+            t = max(t, self.prev + 1)
+        self.prev = t
+        return t
+
+    def _period(self, index: int) -> Fraction:
+        if self.rate is not None:
+            return 1 / self.rate
+        if self.first is not None and self.anchor[0] > self.first[0]:
+            return Fraction(self.anchor[1] - self.first[1], 1_000_000_000 * (self.anchor[0] - self.first[0]))
+        raise InputError(f"the container's timestamp of frame {index} does not increase and there is no frame "
+                         "rate to repair it from; pass a frames CSV (--frames-csv)", path=self.path)
+
+    def report(self, decoded: int) -> str:
+        """The one-line warning for a pass that repaired timestamps."""
+        index, raw, prev = self.first_repair
+        what = "no timestamp" if raw is None else f"{raw} ns after {prev} ns"
+        how = f"the frame rate ({float(self.rate):g} fps)" if self.rate is not None else "the mean frame interval"
+        return (f"{self.path}: {self.repaired} of the {decoded} frames decoded had a container timestamp that did not "
+                f"increase (first: frame {index}, {what}); repaired from {how}")
+
+
 class _Position:
-    """A reader positioned at frame ``index`` (grabbed and, if selected, retrieved) with the next frame grabbed."""
+    """A reader positioned at frame ``index`` (grabbed and, if selected, retrieved) with the next frame grabbed;
+    ``ts`` is the frame's timestamp and ``retime`` the pass's :class:`_Retimer`."""
 
-    __slots__ = ("reader", "index", "ts", "frame", "has_next")
+    __slots__ = ("reader", "index", "ts", "frame", "has_next", "retime")
 
-    def __init__(self, reader, index, ts, frame, has_next):
+    def __init__(self, reader, index, ts, frame, has_next, retime):
         self.reader, self.index, self.ts, self.frame, self.has_next = reader, index, ts, frame, has_next
+        self.retime = retime
 
 
 class VideoSource(FrameSource):
@@ -450,26 +575,29 @@ class VideoSource(FrameSource):
         reader = self._new_reader()
         self._readers.append(reader)
         try:
-            prev = None
+            raws = []  # the reader's timestamps of frames 0..start
             for i in range(self._start + 1):
-                if i:
-                    prev = reader.ts
                 if not reader.grab():
                     if i == 0:
                         raise SourceError("the video has no frame that can be decoded", path=self._path)
                     raise SourceError(f"start={self._start} is past the end of the video ({i} frames)",
                                       path=self._path)
-            cur = reader.ts
+                raws.append(reader.ts)
             frame = reader.retrieve()
             has_next = (self._stop is None or self._start + 1 < self._stop) and reader.grab()
+            rate = _rate(reader.meta()["fps"])
             if self._ts_mode is None:
-                raws = ([prev] if self._start else []) + [cur] + ([reader.ts] if has_next else [])
-                ok = all(r is not None for r in raws) and all(a < b for a, b in zip(raws[:-1], raws[1:], strict=True))
+                # decided once, on the container's first two frames, so every start/stop/step gets the same times
+                head = (raws + ([reader.ts] if has_next else []))[:2]
+                ok = all(r is not None for r in head) and all(a < b for a, b in zip(head[:-1], head[1:], strict=True))
                 self._ts_mode = "container" if ok else "index/fps"
-                if not ok and _rate(reader.meta()["fps"]) is None:
-                    raise SourceError("the container gives neither frame timestamps nor a frame rate; give "
-                                      "timestamps with with_frame_timestamps()", path=self._path)
-            return _Position(reader, self._start, cur, frame, has_next)
+                if not ok and rate is None:
+                    raise SourceError("the container gives neither frame timestamps nor a frame rate; pass a "
+                                      "frames CSV (--frames-csv)", path=self._path)
+            retime = _Retimer(self._ts_mode, rate, self._path)
+            for i, raw in enumerate(raws):
+                ts = retime(i, raw)
+            return _Position(reader, self._start, ts, frame, has_next, retime)
         except BaseException:
             self._release(reader)
             raise
@@ -480,29 +608,30 @@ class VideoSource(FrameSource):
             self._readers.remove(reader)
 
     def _stamp(self, index: int, raw: int | None) -> int:
+        """A frame's timestamp out of its pass: the container's, or ``index / fps`` (no repair; see _Retimer)."""
         if self._ts_mode == "container":
             return raw
         return _ns_from_seconds(Fraction(index) / _rate(self._fps))
 
     def _generate(self):
         pos, self._pending = (self._pending or self._open()), None
-        reader, index, raw, frame, has_next = pos.reader, pos.index, pos.ts, pos.frame, pos.has_next
+        reader, index, ts, frame, has_next, retime = (pos.reader, pos.index, pos.ts, pos.frame, pos.has_next,
+                                                      pos.retime)
+        self._ended_early = None
         try:
             while True:
                 if frame is not None:
-                    yield index, self._stamp(index, raw), self._check_frame(frame, index)
+                    yield index, ts, self._check_frame(frame, index)
                 if not has_next or self._closed:
                     break
-                index, prev, raw = index + 1, raw, reader.ts
-                if self._ts_mode == "container" and (raw is None or raw <= prev):
-                    raise InputError(f"the container's timestamps stop increasing at frame {index} "
-                                     f"({raw} ns after {prev} ns); give timestamps with with_frame_timestamps()",
-                                     path=self._path)
+                index += 1
+                ts = retime(index, reader.ts)
                 frame = reader.retrieve() if self._selected(index) else None
                 has_next = (self._stop is None or index + 1 < self._stop) and reader.grab()
             if self._closed:
                 return
             decoded = index + 1
+            self._ts_repaired = retime.repaired
             expected = self._frame_count
             if expected is not None and self._stop is not None:
                 expected = min(expected, self._stop)
@@ -511,6 +640,8 @@ class VideoSource(FrameSource):
                 self._ended_early = (f"{self._path}: the stream ended early, after {decoded} frames; the container "
                                      f"reports {self._frame_count} (truncated or damaged file?){why}")
                 warn(self._ended_early)
+            if retime.repaired:
+                warn(retime.report(decoded))
         finally:
             self._release(reader)
 
@@ -518,6 +649,7 @@ class VideoSource(FrameSource):
         d = super().info()
         d.update(self._meta)
         d["timestamps"] = self._ts_mode
+        d["timestamps_repaired"] = self._ts_repaired
         return d
 
     def close(self) -> None:
@@ -543,28 +675,46 @@ def _find_sequence_csv(path: str, camera: str) -> str:
     raise SourceError(f"not an image sequence: no {camera}/data.csv or data.csv in the directory", path=path)
 
 
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+
+
 def _parse_int(text: str, *, path, line, column) -> int:
+    """An integer cell in the int64 range (``12``, ``1.2e3``), else an InputError naming the cell."""
     try:
         d = decimal.Decimal(text.strip())
-        if d.is_finite() and d == d.to_integral_value():
-            return int(d)
     except decimal.InvalidOperation:
-        pass
-    raise InputError("not an integer", path=path, line=line, column=column, value=text)
+        d = None
+    if d is None or not d.is_finite():
+        raise InputError("not an integer", path=path, line=line, column=column, value=text)
+    # the exponent first: int(Decimal("1e99999999")) would build a hundred-million-digit integer
+    if d and d.adjusted() > 18 or not _INT64[0] <= int(d.to_integral_value()) <= _INT64[1]:
+        raise InputError("out of the int64 range", path=path, line=line, column=column, value=text)
+    if d != d.to_integral_value():
+        raise InputError("not an integer", path=path, line=line, column=column, value=text)
+    return int(d)
 
 
 def _read_sequence_csv(csv_path: str) -> tuple[list[int], list[str]]:
+    """``(timestamps, file names)`` of a ``#timestamp [ns],filename`` CSV; comment lines start with ``#``, and the
+    first line may be a header without one."""
     stamps, names = [], []
+    reader = None
     try:
         with open(csv_path, newline="", encoding="utf-8") as f:
-            for line, row in enumerate(csv.reader(f), start=1):
-                if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
+            reader = csv.reader(f)
+            first, end = True, 0
+            for row in reader:
+                line, end = end + 1, reader.line_num  # where the row starts (a quoted cell may span lines)
+                if not row or not "".join(row).strip():
+                    continue
+                was_first, first = first, False
+                if row[0].lstrip().startswith("#"):
                     continue
                 if len(row) < 2:
                     raise InputError("expected 'timestamp [ns],filename'", path=csv_path, line=line,
                                      value=",".join(row))
-                if not stamps and not row[0].strip().lstrip("-").isdigit():
-                    continue  # a header without '#'
+                if was_first and not row[0].strip().lstrip("-").isdigit():
+                    continue  # a header without '#' (only as the first line: later, a damaged row is an error)
                 t = _parse_int(row[0], path=csv_path, line=line, column="timestamp [ns]")
                 if stamps and t <= stamps[-1]:
                     raise InputError(f"timestamps do not increase: {t} after {stamps[-1]}", path=csv_path,
@@ -573,6 +723,8 @@ def _read_sequence_csv(csv_path: str) -> tuple[list[int], list[str]]:
                 names.append(row[1].strip())
     except UnicodeDecodeError as e:
         raise InputError(f"not UTF-8 text ({e.reason})", path=csv_path) from None
+    except csv.Error as e:
+        raise InputError(f"malformed CSV ({e})", path=csv_path, line=reader.line_num if reader else None) from None
     except OSError as e:
         raise SourceError(f"cannot read it: {e.strerror}", path=csv_path) from None
     return stamps, names
@@ -624,7 +776,10 @@ class ImageSequence(FrameSource):
 
     def _read(self, i: int) -> np.ndarray:
         f = self._files[i]
-        img = cv2.imread(f, cv2.IMREAD_UNCHANGED)
+        try:
+            img = cv2.imread(f, cv2.IMREAD_UNCHANGED)
+        except cv2.error:  # e.g. a damaged header claiming a size past OpenCV's limit
+            img = None
         if img is None:
             raise SourceError("cv2.imread cannot read it (missing, damaged or not an image)", path=f)
         if img.dtype != np.uint8:
