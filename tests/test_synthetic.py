@@ -1,12 +1,17 @@
 """The synthetic road scene: frames, the frame-source protocol, the analytic IMU and the ground truth."""
 
+import gc
+import hashlib
+import tracemalloc
+
 import numpy as np
 import pytest
 import warp as wp
 from conftest import DEVICES
 
+from relvis_warp.io import synthetic as synth
 from relvis_warp.io.imu import STANDARD_GRAVITY, ImuLog
-from relvis_warp.io.synthetic import LABELS, SyntheticScene
+from relvis_warp.io.synthetic import LABELS, FrameTruth, SyntheticScene, SyntheticTruth
 
 W, H = 320, 180  # small frames keep the suite quick; the geometry is resolution-independent
 
@@ -315,6 +320,178 @@ def test_truth_pose_conventions():
     assert np.allclose(tr.position[:, 1], -s.camera_height)
     assert np.allclose(tr.K, [[s.fx, 0, s.cx], [0, s.fy, s.cy], [0, 0, 1]])
     assert np.all(np.abs(tr.angles) <= s.sway_amplitude + 1e-15)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# the output is frozen: frames and IMU bit-identical to the eager-truth implementation (before the truth became lazy)
+#
+# sha256 of the raw bytes, recorded with that implementation (NumPy 2.4, Warp 1.20, x86-64 CPU backend). A frame is a
+# deterministic function of the pose and the seed, but float rounding in the CPU kernel (compiler, FMA contraction)
+# and in NumPy's SIMD sin/cos may differ on another platform: if these fail with the scene unchanged, re-record them.
+
+def sha(a) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+REF_FRAMES = {  # SyntheticScene(96, 64, n_frames=60, device="cpu").frame(i)
+    0: "491f821c42dd2f741252cd861bd02818d9c046b4e4af3b610cf3a9596e3a6354",
+    7: "0d83bf16de17bedcbd4a9cc46018c0a223c548695736f2c62960b825227016a9",
+    59: "1cd93452a917918e6ae104b163eb88e44586fd7c41148ccfe9e74ddd88b1c5fd",
+}
+REF_LABELS_30 = "5b47dfb5e835159c12cba1d7b51e343c4f3c1cb40a9bc3455a1bb5728608e341"
+REF_IMU = {  # SyntheticScene(96, 64, n_frames=60, device="cpu").imu()
+    "t_ns": "8644c4a4bae7c4bcf1cfdd8fa85eae8e7437cc1169e08c66d9174bc7598b98db",
+    "gyro": "bc473dedf3206122a7543302bc1d6e7c53301fd3d9d4bdfd2961b6fe00f42c75",
+    "accel": "0cef77529d94bdbece0809ea99bf2f08dbd53f5c2b5e59ca165b2de46cdd446b",
+    "mag": "ac15461d46e7c6f1849f9d122e9341a57dd89b55033898bd538c2d912fe7ff92",
+}
+REF_IMU_106_ACCEL = "2e31fc0f82d38ae224345fed27a59460db867c094c37594c383eb7d80bbcc1ae"
+REF_TIMESTAMPS = "99bbe0afaba416f67d9cb3670cf63d404cda547151618915ee19649f49f54546"
+# the vehicle starting behind the camera (its box crosses the near plane), accelerating, with noise
+ACC = dict(n_frames=300, acceleration=1.5, noise=2.0, seed=3, vehicle_start=-2.0)
+REF_ACC_FRAMES = {
+    0: "aea4bc4685a5d2976e06a689434b79e808d050687e530658682ed2d165e1dfc5",
+    150: "8802e4c9229b09ca1b9eb89822a7854541a3d68981ffef1677ea79f40da51c94",
+    299: "846db7ec67ea9c16750ad61fcce59510f4720bbc12cd7f23bcc6075c22520482",
+}
+REF_ACC_IMU = {
+    "gyro": "7ff68aa91b83cc594e16dd904f45b9c17b674667503627348791fbeba24f90d5",
+    "accel": "541ac1986b1f75ec1acc698ef53f33420bbcd90ae87a16c4882b124f2b2468fd",
+    "mag": "fca0402ead19490012be8d6cd1fe7dd5a3795e5c03e30a1eb0b2da9beed3145f",
+}
+
+
+@needs_cpu
+def test_frames_are_bit_identical_to_the_reference():
+    s = SyntheticScene(96, 64, n_frames=60, device="cpu")
+    assert {i: sha(s.frame(i)) for i in REF_FRAMES} == REF_FRAMES
+    assert sha(s.label_image(30)) == REF_LABELS_30
+    # iterating renders the same frames (in order, with the truth computed per frame)
+    got = {i: sha(f) for i, (_, f) in enumerate(s) if i in REF_FRAMES}
+    assert got == REF_FRAMES
+    a = SyntheticScene(96, 64, device="cpu", **ACC)
+    assert {i: sha(a.frame(i)) for i in REF_ACC_FRAMES} == REF_ACC_FRAMES
+
+
+@pytest.mark.parametrize("block", [None, 64, 1])
+def test_imu_is_bit_identical_to_the_reference(block, monkeypatch):
+    if block:  # the log computed in many blocks of samples (bounded temporaries) is the same log
+        monkeypatch.setattr(synth, "_IMU_BLOCK", block)
+    s = SyntheticScene(96, 64, n_frames=60, device="cpu")
+    imu = s.imu()
+    assert {k: sha(getattr(imu, k)) for k in REF_IMU} == REF_IMU
+    assert sha(s.imu(106.0).accel) == REF_IMU_106_ACCEL
+    assert sha(s.timestamps_ns) == REF_TIMESTAMPS
+    imu = SyntheticScene(96, 64, device="cpu", **ACC).imu()
+    assert {k: sha(getattr(imu, k)) for k in REF_ACC_IMU} == REF_ACC_IMU
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# the truth is lazy: nothing per frame or per post up front, memory flat in n_frames
+
+
+def test_construction_computes_no_truth():
+    s = SyntheticScene(64, 36, n_frames=500, device="cpu")
+    assert s.truth.computed == ()
+    s.project([0.0, 0.0, 50.0], 499)
+    s.truth.at(250)
+    assert s.truth.computed == ()  # per-frame access keeps nothing
+    s.source()
+    assert set(s.truth.computed) == {"t_ns", "t"}  # the frame-source protocol's timestamps: 8 bytes a frame
+    assert s.truth.post_visible.shape == (500, len(s.truth.posts))
+    assert {"post_depth", "post_px", "post_visible", "post_occluded"} <= set(s.truth.computed)
+    assert "R" not in s.truth.computed
+    assert "SyntheticTruth(500 frames" in repr(s.truth)
+
+
+@needs_cpu
+def test_rendering_computes_no_truth_tables():
+    s = SyntheticScene(64, 36, n_frames=20, device="cpu")
+    s.render(3)
+    s.label_image(4)
+    assert s.truth.computed == ()
+    for _ in s.source(device_frames=True, reuse=True):
+        pass
+    assert set(s.truth.computed) == {"t_ns", "t"}
+
+
+def _same(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+
+
+@pytest.mark.parametrize("kw", [dict(n_frames=40), dict(n_frames=120, vehicle_start=-2.0, acceleration=-1.0),
+                                dict(n_frames=25, sway_amplitude=(0, 0, 0), speed=0.0)])
+def test_at_equals_the_tables_bit_for_bit(kw, monkeypatch):
+    # small blocks: the whole tables come from many blocks of frames, and must still equal the per-frame values
+    monkeypatch.setattr(synth, "_BLOCK_CELLS", 100)
+    s = SyntheticScene(W, H, device="cpu", **kw)
+    tr = s.truth
+    n = s.frame_count
+    for i in sorted({0, 1, n // 2, n - 2, n - 1}):
+        f = tr.at(i)
+        assert isinstance(f, FrameTruth) and f.i == i
+        for k in synth._FRAME_FIELDS:
+            assert _same(getattr(f, k), getattr(tr, k)[i]), (i, k)
+        assert np.array_equal(f.visible_posts, np.flatnonzero(tr.post_visible[i]))
+        uv, depth = s.project(tr.posts, i)
+        assert _same(depth, f.post_depth) and _same(uv, f.post_px)
+    P = len(tr.posts)
+    assert tr.post_depth.shape == (n, P) and tr.post_px.shape == (n, P, 2) and tr.post_occluded.dtype == bool
+    assert tr.R.shape == (n, 3, 3) and tr.vehicle_box.shape == (n, 4) and tr.t_ns.dtype == np.int64
+    assert tr.post_depth is tr.post_depth  # computed once, then kept
+    with pytest.raises(ValueError, match="i"):
+        tr.at(n)
+
+
+def test_truth_from_arrays():
+    s = SyntheticScene(64, 36, n_frames=12, device="cpu")
+    arrays = {k: getattr(s.truth, k) for k in synth._TRUTH_FIELDS}
+    tr = SyntheticTruth(**arrays)
+    assert tr.post_depth is arrays["post_depth"] and set(tr.computed) == set(synth._TRUTH_FIELDS)
+    f = tr.at(5)
+    assert _same(f.post_px, arrays["post_px"][5]) and _same(f.R, arrays["R"][5])
+    positional = SyntheticTruth(*arrays.values())
+    assert positional.vehicle_rear is arrays["vehicle_rear"]
+    with pytest.raises(TypeError, match="missing"):
+        SyntheticTruth(K=arrays["K"])
+    with pytest.raises(TypeError, match="unexpected"):
+        SyntheticTruth(**arrays, colour=1)
+
+
+def test_long_scene_late_frame_truth():
+    s = SyntheticScene(64, 36, n_frames=20000, device="cpu")
+    f = s.truth.at(19999)
+    assert len(f.post_depth) == 2 * s._posts_per_side
+    vis = f.visible_posts
+    assert len(vis) >= 4 and np.all(f.post_depth[vis] > 0)
+    assert np.isclose(f.position[2], s.speed * 19999 / s.fps) and f.t_ns == s.start_ns + round(19999e9 / s.fps)
+    assert s.truth.computed == ()
+
+
+def _peak_bytes(n_frames: int) -> int:
+    """tracemalloc's peak (Python and NumPy allocations) over making a 64 x 36 scene and iterating 50 frames."""
+    gc.collect()
+    tracemalloc.start()
+    try:
+        s = SyntheticScene(64, 36, n_frames=n_frames, device="cpu")
+        for k, _ in enumerate(s):
+            if k == 49:
+                break
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    s.close()
+    return peak
+
+
+@needs_cpu
+def test_memory_does_not_grow_with_n_frames():
+    # the eager truth held (n, P) post tables, P growing with the road's length: 5.3 GB at 20000 frames (320 x 180)
+    SyntheticScene(64, 36, n_frames=2, device="cpu").render(0)  # the kernel module loaded outside the measurement
+    small, large = _peak_bytes(2000), _peak_bytes(20000)
+    assert large - small < 5 * 2**20, (small, large)
+    assert large < 16 * 2**20, large
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -43,7 +43,7 @@ from .._arrays import get_device
 from ..kernels import render as _r
 from .imu import STANDARD_GRAVITY, ImuLog
 
-__all__ = ["LABELS", "SyntheticScene", "SyntheticSource", "SyntheticTruth"]
+__all__ = ["LABELS", "FrameTruth", "SyntheticScene", "SyntheticSource", "SyntheticTruth"]
 
 LABELS = {"background": _r.LABEL_BACKGROUND, "ground": _r.LABEL_GROUND, "post": _r.LABEL_POST,
           "vehicle": _r.LABEL_VEHICLE}
@@ -63,14 +63,93 @@ MAX_THREADS = 4
 NEAR = 1.0e-3  # points nearer than this (camera z, metres) have no projection
 VIEW_RANGE = 300.0  # posts are placed this far beyond the camera's last position
 
+# a box's 12 edges as corner index pairs (a < b), corner a = 4 ix + 2 iy + iz (x, y, z: 0 low, 1 high)
+_EDGES = np.array([(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]).T
+
 _PALETTE = [(0.62, 0.22, 0.10), (0.12, 0.12, 0.62), (0.70, 0.70, 0.72), (0.15, 0.40, 0.18), (0.10, 0.45, 0.75),
             (0.18, 0.18, 0.20)]  # BGR: blue, red, silver, green, orange, black
 
 
+# the truth's fields, in the order of SyntheticTruth's positional arguments; per frame ones by how they are computed
+_TRUTH_FIELDS = ("K", "t_ns", "t", "R", "position", "R_cw", "T_cw", "angles", "angle_rates", "velocity", "gyro",
+                 "foe", "vanishing_point", "posts", "post_side", "post_index", "post_depth", "post_px",
+                 "post_visible", "post_occluded", "vehicle_min", "vehicle_max", "vehicle_velocity", "vehicle_box",
+                 "vehicle_box_raw", "vehicle_visible", "vehicle_rear")
+_GROUPS = {
+    "time": ("t_ns", "t"),
+    "pose": ("R", "position", "R_cw", "T_cw", "angles", "angle_rates", "velocity", "gyro", "foe",
+             "vanishing_point"),
+    "vehicle": ("vehicle_min", "vehicle_max", "vehicle_box", "vehicle_box_raw", "vehicle_visible", "vehicle_rear"),
+    "posts": ("post_depth", "post_px", "post_visible", "post_occluded"),
+    "static": ("K", "posts", "post_side", "post_index", "vehicle_velocity"),
+}
+_GROUP_OF = {name: g for g, names in _GROUPS.items() for name in names}
+_FRAME_FIELDS = tuple(n for n in _TRUTH_FIELDS if _GROUP_OF[n] != "static")
+_IMU_BLOCK = 1 << 14  # IMU samples per block (:meth:`SyntheticScene.imu`)
+_BLOCK_CELLS = 1 << 16  # frames x posts per block when a whole post table is computed (bounds the temporaries)
+
+
 @dataclass(eq=False)
+class FrameTruth:
+    """One frame's ground truth (:meth:`SyntheticTruth.at`): the row ``i`` of each of :class:`SyntheticTruth`'s
+    per-frame tables, e.g. ``R`` ``(3, 3)``, ``post_depth`` ``(P,)``, ``post_px`` ``(P, 2)``, ``vehicle_box``
+    ``(4,)``, ``t_ns`` an ``np.int64``. Equal, bit for bit, to ``truth.<name>[i]``."""
+
+    i: int
+    t_ns: np.int64
+    t: np.float64
+    R: np.ndarray
+    position: np.ndarray
+    R_cw: np.ndarray
+    T_cw: np.ndarray
+    angles: np.ndarray
+    angle_rates: np.ndarray
+    velocity: np.ndarray
+    gyro: np.ndarray
+    foe: np.ndarray
+    vanishing_point: np.ndarray
+    post_depth: np.ndarray
+    post_px: np.ndarray
+    post_visible: np.ndarray
+    post_occluded: np.ndarray
+    vehicle_min: np.ndarray
+    vehicle_max: np.ndarray
+    vehicle_box: np.ndarray
+    vehicle_box_raw: np.ndarray
+    vehicle_visible: np.bool_
+    vehicle_rear: np.ndarray
+
+    @property
+    def visible_posts(self) -> np.ndarray:
+        """Indices of the posts in front of the camera and inside the image (occlusion aside)."""
+        return np.flatnonzero(self.post_visible)
+
+
+class _Table:
+    """A truth attribute computed on first access, with the rest of its group, and then kept (a non-data
+    descriptor: the computed array lands in the instance's ``__dict__``, so later reads are plain attribute reads)."""
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        obj._materialize(_GROUP_OF[self.name])
+        return obj.__dict__[self.name]
+
+
 class SyntheticTruth:
-    """The scene's ground truth, per frame (``n`` frames) and per post (``P`` posts). Units: metres, seconds, radians,
-    pixels; frames as in the module docstring.
+    """The scene's ground truth, per frame (``n`` frames) and per post (``P`` posts), computed on demand. Units:
+    metres, seconds, radians, pixels; frames as in the module docstring.
+
+    Nothing is computed when the scene is made. :meth:`at` gives one frame's entries (``O(P)`` time and memory, any
+    frame, nothing kept); reading an attribute computes its whole table (all ``n`` frames, in blocks) together
+    with the others of its group (the timestamps; the pose; the vehicle; the post tables) and keeps them, so later
+    reads are free. The post tables are ``(n, P)`` with ``P`` growing with the road's length, i.e. with ``n``:
+    for long scenes use :meth:`at` rather than ``truth.post_depth[i]``. Either way the values are the same, bit for
+    bit. ``SyntheticTruth(K=..., t_ns=..., ...)`` (every attribute below, by keyword or in this order) wraps
+    given arrays instead (:meth:`at` then indexes them).
 
     Attributes:
         K: ``(3, 3)`` intrinsics.
@@ -96,33 +175,95 @@ class SyntheticTruth:
         vehicle_rear: ``(n, 3)`` the centre of its rear face in the world.
     """
 
-    K: np.ndarray
-    t_ns: np.ndarray
-    t: np.ndarray
-    R: np.ndarray
-    position: np.ndarray
-    R_cw: np.ndarray
-    T_cw: np.ndarray
-    angles: np.ndarray
-    angle_rates: np.ndarray
-    velocity: np.ndarray
-    gyro: np.ndarray
-    foe: np.ndarray
-    vanishing_point: np.ndarray
-    posts: np.ndarray
-    post_side: np.ndarray
-    post_index: np.ndarray
-    post_depth: np.ndarray
-    post_px: np.ndarray
-    post_visible: np.ndarray
-    post_occluded: np.ndarray
-    vehicle_min: np.ndarray
-    vehicle_max: np.ndarray
-    vehicle_velocity: np.ndarray
-    vehicle_box: np.ndarray
-    vehicle_box_raw: np.ndarray
-    vehicle_visible: np.ndarray
-    vehicle_rear: np.ndarray
+    K = _Table()
+    t_ns = _Table()
+    t = _Table()
+    R = _Table()
+    position = _Table()
+    R_cw = _Table()
+    T_cw = _Table()
+    angles = _Table()
+    angle_rates = _Table()
+    velocity = _Table()
+    gyro = _Table()
+    foe = _Table()
+    vanishing_point = _Table()
+    posts = _Table()
+    post_side = _Table()
+    post_index = _Table()
+    post_depth = _Table()
+    post_px = _Table()
+    post_visible = _Table()
+    post_occluded = _Table()
+    vehicle_min = _Table()
+    vehicle_max = _Table()
+    vehicle_velocity = _Table()
+    vehicle_box = _Table()
+    vehicle_box_raw = _Table()
+    vehicle_visible = _Table()
+    vehicle_rear = _Table()
+
+    def __init__(self, *args, **arrays):
+        if len(args) == 1 and not arrays and isinstance(args[0], SyntheticScene):
+            self._scene = args[0]
+            return
+        # the arrays themselves, as the dataclass this class once was took them
+        if len(args) > len(_TRUTH_FIELDS):
+            raise TypeError(f"SyntheticTruth: expected at most {len(_TRUTH_FIELDS)} positional arguments, "
+                            f"got {len(args)}")
+        given = dict(zip(_TRUTH_FIELDS, args, strict=False))
+        for k, v in arrays.items():
+            if k not in _TRUTH_FIELDS:
+                raise TypeError(f"SyntheticTruth: unexpected argument {k!r}")
+            if k in given:
+                raise TypeError(f"SyntheticTruth: got multiple values for argument {k!r}")
+            given[k] = v
+        missing = [k for k in _TRUTH_FIELDS if k not in given]
+        if missing:
+            raise TypeError(f"SyntheticTruth: missing argument(s) {missing}")
+        self._scene = None
+        self.__dict__.update(given)
+
+    @property
+    def computed(self) -> tuple[str, ...]:
+        """The attributes held in memory now (computed or given)."""
+        return tuple(k for k in _TRUTH_FIELDS if k in self.__dict__)
+
+    def at(self, i: int) -> FrameTruth:
+        """Frame ``i``'s truth (each per-frame table's row ``i``), computed for that frame alone."""
+        if self._scene is None:
+            return FrameTruth(i=int(i), **{k: self.__dict__[k][i] for k in _FRAME_FIELDS})
+        i = self._scene._index(i)
+        rows = self._scene._truth_rows(np.array([i]), ("time", "pose", "vehicle", "posts"))
+        return FrameTruth(i=i, **{k: rows[k][0] for k in _FRAME_FIELDS})
+
+    def _materialize(self, group: str) -> None:
+        names = _GROUPS[group]
+        if all(k in self.__dict__ for k in names):
+            return
+        s = self._scene
+        if group == "static":
+            posts, side, kk = s._post_positions()
+            self.__dict__.update(K=s.K.copy(), posts=posts, post_side=side, post_index=kk,
+                                 vehicle_velocity=np.array([0.0, 0.0, s.vehicle_speed]))
+            return
+        n = s.frame_count
+        block = max(1, _BLOCK_CELLS // (2 * s._posts_per_side)) if group == "posts" else 4096
+        out = {}
+        for a in range(0, n, block):
+            rows = s._truth_rows(np.arange(a, min(a + block, n)), (group,))
+            for k in names:
+                if k not in out:
+                    out[k] = np.empty((n,) + rows[k].shape[1:], rows[k].dtype)
+                out[k][a:a + len(rows[k])] = rows[k]
+        self.__dict__.update(out)
+
+    def __repr__(self) -> str:
+        if self._scene is None:
+            return f"SyntheticTruth(arrays: {len(self.t_ns)} frames, {len(self.posts)} posts)"
+        s = self._scene
+        return (f"SyntheticTruth({s.frame_count} frames, {2 * s._posts_per_side} posts, computed on demand; "
+                f"held: {', '.join(self.computed) or 'nothing'})")
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -211,10 +352,13 @@ def _segment_hits_box(a, b, lo, hi) -> np.ndarray:
 class SyntheticScene:
     """The procedural road scene (issue 4, item 4): frames on a Warp device, an analytic IMU and exact truth.
 
-    ``__init__`` validates and computes the trajectory and the truth (NumPy, float64); :meth:`render` only launches
-    the kernel (one launch on CUDA; on the CPU one per thread), with no host sync on CUDA, and into ``out=`` it
-    allocates nothing. As a frame source it has ``width``, ``height``, ``channels``, ``frame_count``, ``fps`` and
-    iterates ``(timestamp_ns, frame)``. Not thread-safe: render from one thread at a time.
+    ``__init__`` validates the parameters and sets up the kernel's constants: ``O(1)``, nothing per frame or per
+    post. The trajectory and the truth (NumPy, float64) are computed on demand: :meth:`render` computes its frame's
+    pose and vehicle box (a few small host arrays) and launches the kernel (one launch on CUDA; on the CPU one per
+    thread), with no host sync on CUDA, and into ``out=`` it allocates no device memory; :attr:`truth` computes a
+    frame's entries (:meth:`SyntheticTruth.at`) or a whole table when asked. As a frame source it has ``width``,
+    ``height``, ``channels``, ``frame_count``, ``fps`` and iterates ``(timestamp_ns, frame)``. Not thread-safe:
+    render from one thread at a time.
 
     Args:
         width, height: image size in pixels (>= 1). On a 2-core CPU 640 x 360 renders in about 9 ms with 2 threads
@@ -290,13 +434,10 @@ class SyntheticScene:
         self.duration = (self.frame_count - 1) / self.fps
         z_end = float(np.max(self.position(np.array([0.0, self.duration]))[:, 2]))
         self._posts_per_side = max(1, int(np.floor((z_end + VIEW_RANGE - self.post_start) / self.post_spacing)) + 1)
-        self.truth = self._make_truth()
+        # the truth is computed on demand (per frame for rendering): nothing here is per frame or per post
+        self.truth = SyntheticTruth(self)
         self._scene = self._make_scene()
         self._view = _r.View()
-        # per frame, the pixels that may show the vehicle: its exact image box plus a margin (none when behind)
-        raw = self.truth.vehicle_box_raw
-        self._vboxes = [wp.vec4(*(b + [-2.0, -2.0, 2.0, 2.0]).tolist()) if np.isfinite(b).all()
-                        else wp.vec4(1.0, 1.0, -1.0, -1.0) for b in raw]
         self._no_labels = wp.empty(0, dtype=wp.uint8, device=self.device)
         self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="relvis-render") \
             if self.threads > 1 else None
@@ -378,7 +519,7 @@ class SyntheticScene:
 
     @property
     def timestamps_ns(self) -> np.ndarray:
-        """``(n_frames,)`` int64 frame timestamps."""
+        """``(n_frames,)`` int64 frame timestamps (``truth.t_ns``)."""
         return self.truth.t_ns
 
     def __len__(self) -> int:
@@ -404,7 +545,8 @@ class SyntheticScene:
         """World points ``(..., 3)`` seen in frame ``i``: pixels ``(..., 2)`` (NaN at depth < 1 mm) and depth
         ``(...)`` (camera z, metres)."""
         i = self._index(i)
-        pc = _mv(self.truth.R_cw[i], np.asarray(points, dtype=np.float64)) + self.truth.T_cw[i]
+        rows = self._truth_rows(np.array([i]), ())
+        pc = _mv(rows["R_cw"][0], np.asarray(points, dtype=np.float64)) + rows["T_cw"][0]
         return self._pixels(pc), pc[..., 2]
 
     def _pixels(self, pc):
@@ -414,79 +556,93 @@ class SyntheticScene:
         uv[z < NEAR] = np.nan
         return uv
 
-    def _make_truth(self) -> SyntheticTruth:
-        n = self.frame_count
-        idx = np.arange(n)
+    def _timestamps(self, idx: np.ndarray) -> np.ndarray:
+        return self.start_ns + np.round(idx * (1e9 / self.fps)).astype(np.int64)
+
+    def _truth_rows(self, idx: np.ndarray, groups) -> dict:
+        """The truth of frames ``idx`` (a 1-D int array), as arrays with a leading ``len(idx)`` axis: ``t`` and,
+        unless ``groups`` is ``("time",)``, the camera pose (``R``, ``position``, ``R_cw``, ``T_cw``); with ``"time"``
+        in ``groups`` the timestamps, with ``"pose"`` the rest of the pose group, with ``"vehicle"`` the vehicle's
+        boxes (and its ``parts``), with ``"posts"`` the post tables. Every value is computed frame by frame
+        (elementwise, or per frame's row), so a frame's values do not depend on which other frames are in ``idx``:
+        :meth:`SyntheticTruth.at`, the whole tables and :meth:`render` agree bit for bit."""
+        n = len(idx)
         t = self.frame_time(idx)
-        t_ns = self.start_ns + np.round(idx * (1e9 / self.fps)).astype(np.int64)
+        rows = {"t": t}
+        if "time" in groups:
+            rows["t_ns"] = self._timestamps(idx)
+            if len(groups) == 1:
+                return rows
         R = self.rotation(t)
         c = self.position(t)
         R_cw = _mT(R)
         T_cw = -_mv(R_cw, c)
-        angles, rates = self.sway(t)
-        vel = self.velocity(t)
-        gyro = self.angular_velocity(t)
+        rows.update(R=R, position=c, R_cw=R_cw, T_cw=T_cw)
+        if "pose" in groups:
+            angles, rates = self.sway(t)
+            vel = self.velocity(t)
 
-        def direction_px(dw):
-            dc = _mv(R_cw, dw)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                uv = np.stack([self.fx * dc[:, 0] / dc[:, 2] + self.cx, self.fy * dc[:, 1] / dc[:, 2] + self.cy], -1)
-            uv[~(dc[:, 2] > 0)] = np.nan
-            return uv
+            def direction_px(dw):
+                dc = _mv(R_cw, dw)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    uv = np.stack([self.fx * dc[:, 0] / dc[:, 2] + self.cx, self.fy * dc[:, 1] / dc[:, 2] + self.cy],
+                                  -1)
+                uv[~(dc[:, 2] > 0)] = np.nan
+                return uv
 
-        foe = direction_px(vel)
-        vp = direction_px(np.broadcast_to([0.0, 0.0, 1.0], (n, 3)))
+            rows.update(angles=angles, angle_rates=rates, velocity=vel, gyro=self.angular_velocity(t),
+                        foe=direction_px(vel), vanishing_point=direction_px(np.broadcast_to([0.0, 0.0, 1.0], (n, 3))))
+        if "vehicle" in groups or "posts" in groups:
+            rows["parts"] = parts = self.vehicle_parts_world(t)
+        if "vehicle" in groups:
+            vmin, vmax = self.vehicle_box_world(t)
+            raw = self._vehicle_raw_boxes(R_cw, T_cw, parts)
+            box = raw.copy()
+            box[:, [0, 2]] = np.clip(raw[:, [0, 2]], 0.0, self.width - 1.0)
+            box[:, [1, 3]] = np.clip(raw[:, [1, 3]], 0.0, self.height - 1.0)
+            visible = np.isfinite(raw[:, 0]) & (raw[:, 2] >= -0.5) & (raw[:, 0] <= self.width - 0.5) \
+                & (raw[:, 3] >= -0.5) & (raw[:, 1] <= self.height - 0.5)
+            box[~visible] = np.nan
+            rear = np.stack([(vmin[:, 0] + vmax[:, 0]) / 2, (vmin[:, 1] + vmax[:, 1]) / 2, vmin[:, 2]], -1)
+            rows.update(vehicle_min=vmin, vehicle_max=vmax, vehicle_box=box, vehicle_box_raw=raw,
+                        vehicle_visible=visible, vehicle_rear=rear)
+        if "posts" in groups:
+            posts, _, _ = self._post_positions()
+            pc = np.einsum("nij,pj->npi", R_cw, posts) + T_cw[:, None, :]
+            depth = pc[..., 2]
+            ppx = self._pixels(pc)
+            inside = (ppx[..., 0] > -0.5) & (ppx[..., 0] < self.width - 0.5) & (ppx[..., 1] > -0.5) \
+                & (ppx[..., 1] < self.height - 0.5)
+            vis = (depth >= NEAR) & inside
+            occluded = np.zeros_like(vis)
+            for lo, hi in parts:
+                occluded |= _segment_hits_box(c[:, None, :], posts[None, :, :], lo[:, None, :], hi[:, None, :])
+            rows.update(post_depth=depth, post_px=ppx, post_visible=vis, post_occluded=occluded)
+        return rows
 
-        posts, side, kk = self._post_positions()
-        pc = np.einsum("nij,pj->npi", R_cw, posts) + T_cw[:, None, :]
-        depth = pc[..., 2]
-        ppx = self._pixels(pc)
-        inside = (ppx[..., 0] > -0.5) & (ppx[..., 0] < self.width - 0.5) & (ppx[..., 1] > -0.5) \
-            & (ppx[..., 1] < self.height - 0.5)
-        vis = (depth >= NEAR) & inside
-
-        vmin, vmax = self.vehicle_box_world(t)
-        parts = self.vehicle_parts_world(t)
-        self._cabin = parts[1]
-        raw = np.full((n, 4), np.nan)
-        for f in range(n):
+    def _vehicle_raw_boxes(self, R_cw, T_cw, parts) -> np.ndarray:
+        """``(m, 4)`` unclipped image boxes of the vehicle (NaN when entirely behind the camera), per frame."""
+        raw = np.full((len(R_cw), 4), np.nan)
+        for f in range(len(R_cw)):
             bb = np.array([self._box_bbox(R_cw[f], T_cw[f], lo[f], hi[f]) for lo, hi in parts])
             if np.isfinite(bb).any():
                 raw[f] = [np.nanmin(bb[:, 0]), np.nanmin(bb[:, 1]), np.nanmax(bb[:, 2]), np.nanmax(bb[:, 3])]
-        box = raw.copy()
-        box[:, [0, 2]] = np.clip(raw[:, [0, 2]], 0.0, self.width - 1.0)
-        box[:, [1, 3]] = np.clip(raw[:, [1, 3]], 0.0, self.height - 1.0)
-        visible = np.isfinite(raw[:, 0]) & (raw[:, 2] >= -0.5) & (raw[:, 0] <= self.width - 0.5) \
-            & (raw[:, 3] >= -0.5) & (raw[:, 1] <= self.height - 0.5)
-        box[~visible] = np.nan
-        rear = np.stack([(vmin[:, 0] + vmax[:, 0]) / 2, (vmin[:, 1] + vmax[:, 1]) / 2, vmin[:, 2]], -1)
-        occluded = np.zeros_like(vis)
-        for lo, hi in parts:
-            occluded |= _segment_hits_box(c[:, None, :], posts[None, :, :], lo[:, None, :], hi[:, None, :])
-        return SyntheticTruth(
-            K=self.K.copy(), t_ns=t_ns, t=t, R=R, position=c, R_cw=R_cw, T_cw=T_cw, angles=angles, angle_rates=rates,
-            velocity=vel, gyro=gyro, foe=foe, vanishing_point=vp, posts=posts, post_side=side, post_index=kk,
-            post_depth=depth, post_px=ppx, post_visible=vis, post_occluded=occluded, vehicle_min=vmin, vehicle_max=vmax,
-            vehicle_velocity=np.array([0.0, 0.0, self.vehicle_speed]), vehicle_box=box, vehicle_box_raw=raw,
-            vehicle_visible=visible, vehicle_rear=rear)
+        return raw
 
     def _box_bbox(self, R_cw, T_cw, lo, hi) -> np.ndarray:
         """Image bounding box of a world box: its corners in front of the camera plus the points where its edges
         cross the near plane (the projection of a convex body clipped at the near plane is their convex hull)."""
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         pc = corners @ R_cw.T + T_cw
-        pts = [p for p in pc if p[2] >= NEAR]
-        for a in range(8):
-            for b in range(a + 1, 8):
-                if bin(a ^ b).count("1") != 1:
-                    continue  # not an edge
-                za, zb = pc[a, 2] - NEAR, pc[b, 2] - NEAR
-                if za * zb < 0:
-                    s = za / (za - zb)
-                    pts.append(pc[a] + s * (pc[b] - pc[a]))
-        if not pts:
+        z = pc[:, 2] - NEAR
+        za, zb = z[_EDGES[0]], z[_EDGES[1]]
+        cross = za * zb < 0  # the edges that cross the near plane
+        s = (za[cross] / (za[cross] - zb[cross]))[:, None]
+        pa, pb = pc[_EDGES[0][cross]], pc[_EDGES[1][cross]]
+        pts = np.concatenate([pc[pc[:, 2] >= NEAR], pa + s * (pb - pa)])
+        if not len(pts):
             return np.full(4, np.nan)
-        uv = self._pixels(np.array(pts))
+        uv = self._pixels(pts)
         return np.array([uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()])
 
     # --------------------------------------------------------------------------------------------------------------
@@ -501,15 +657,21 @@ class SyntheticScene:
         """
         rate = self.imu_rate if rate is None else _float("rate", rate, positive=True)
         m = int(np.ceil(self.duration * rate - 1e-9)) + 1  # the last sample at or after the last frame
-        k = np.arange(m)
-        t = k / rate
-        t_ns = self.start_ns + np.round(k * (1e9 / rate)).astype(np.int64)
-        R = self.rotation(t)
+        t_ns = np.empty(m, np.int64)
+        gyro, accel, mag = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        # in blocks of samples: the temporaries stay small however long the log (every value is per sample)
+        for a in range(0, m, _IMU_BLOCK):
+            b = min(a + _IMU_BLOCK, m)
+            k = np.arange(a, b)
+            t = k / rate
+            t_ns[a:b] = self.start_ns + np.round(k * (1e9 / rate)).astype(np.int64)
+            gyro[a:b] = self.angular_velocity(t)
+            accel[a:b] = self.specific_force(t)
+            mag[a:b] = _mv(_mT(self.rotation(t)), MAGNETIC_FIELD)
         prov = {"format": "synthetic", "source": "relvis_warp.io.synthetic.SyntheticScene",
                 "rate_hz": rate, "seed": self.seed, "frame": "camera (x right, y down, z forward)",
                 "units": {"t": "ns", "gyro": "rad/s", "accel": "m/s^2", "mag": "T"}}
-        return ImuLog(t_ns=t_ns, gyro=self.angular_velocity(t), accel=self.specific_force(t),
-                      mag=_mv(_mT(R), MAGNETIC_FIELD), provenance=prov)
+        return ImuLog(t_ns=t_ns, gyro=gyro, accel=accel, mag=mag, provenance=prov)
 
     # --------------------------------------------------------------------------------------------------------------
     # rendering
@@ -578,15 +740,20 @@ class SyntheticScene:
         i = self._index(i)
         out = self.empty_frame() if out is None else self._check_out("out", out, self.shape)
         lab = self._no_labels if labels is None else self._check_out("labels", labels, self.shape[:2])
-        tr = self.truth
+        # this frame's pose and vehicle, computed for it alone (the same values as the truth's tables)
+        tr = self._truth_rows(np.array([i]), ("vehicle",))
+        raw = tr["vehicle_box_raw"][0]
+        cabin = tr["parts"][1]
         vw = self._view
-        vw.R = wp.mat33(*tr.R[i].ravel().tolist())
-        vw.o = wp.vec3(*tr.position[i].tolist())
-        vw.vmin = wp.vec3(*tr.vehicle_min[i].tolist())
-        vw.vmax = wp.vec3(*tr.vehicle_max[i].tolist())
-        vw.cmin = wp.vec3(*self._cabin[0][i].tolist())
-        vw.cmax = wp.vec3(*self._cabin[1][i].tolist())
-        vw.vbox = self._vboxes[i]
+        vw.R = wp.mat33(*tr["R"][0].ravel().tolist())
+        vw.o = wp.vec3(*tr["position"][0].tolist())
+        vw.vmin = wp.vec3(*tr["vehicle_min"][0].tolist())
+        vw.vmax = wp.vec3(*tr["vehicle_max"][0].tolist())
+        vw.cmin = wp.vec3(*cabin[0][0].tolist())
+        vw.cmax = wp.vec3(*cabin[1][0].tolist())
+        # the pixels that may show the vehicle: its exact image box plus a margin (none when behind)
+        vw.vbox = wp.vec4(*(raw + [-2.0, -2.0, 2.0, 2.0]).tolist()) if np.isfinite(raw).all() \
+            else wp.vec4(1.0, 1.0, -1.0, -1.0)
         vw.frame = i
         args = [self._scene, vw, out.reshape((out.size,)), lab.reshape((lab.size,)), int(labels is not None)]
         if not self._loaded:
@@ -642,7 +809,7 @@ class SyntheticScene:
     def _frames(self, device_frames: bool, reuse: bool) -> Iterator[tuple[int, object]]:
         buf = self.empty_frame() if reuse or not device_frames else None
         for i in range(self.frame_count):
-            t = int(self.truth.t_ns[i])
+            t = int(self._timestamps(np.array([i]))[0])
             if device_frames:
                 yield t, self.render(i, out=buf)
             else:
