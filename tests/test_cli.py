@@ -78,6 +78,23 @@ def test_unwritable_output(tmp_path):
 
 @pytest.mark.skipif(not HAVE_WALK, reason="no ../shared/data")
 class TestPhoneWalk:
+    def test_imu_formats_auto_and_csv_columns(self, tmp_path):
+        """The default --imu-format auto reads the phone log; csv takes its columns from --imu-columns and gives
+        the same records; csv without them is one line and exit 2."""
+        base = ["run", f"{WALK}/video.mp4", "--imu", f"{WALK}/imu.csv", "--frames-csv", f"{WALK}/frames.csv",
+                "--max-frames", "4", "--device", "cpu", "--no-plots"]
+        p = relvis(*base, "--out", tmp_path / "auto")
+        assert p.returncode == 0, p.stderr
+        cols = ("t=timestamp_ns,gyro_x=gyro_x_rad_s,gyro_y=gyro_y_rad_s,gyro_z=gyro_z_rad_s,accel_x=accel_x_m_s2,"
+                "accel_y=accel_y_m_s2,accel_z=accel_z_m_s2")
+        p = relvis(*base, "--imu-format", "csv", "--imu-columns", cols, "--out", tmp_path / "csv")
+        assert p.returncode == 0, p.stderr
+        a = pq.read_table(tmp_path / "auto" / "frames.parquet").to_pydict()
+        b = pq.read_table(tmp_path / "csv" / "frames.parquet").to_pydict()
+        assert a["lam_accel_x"] == b["lam_accel_x"] and a["lam_gyro_z"] == b["lam_gyro_z"]
+        p = relvis(*base, "--imu-format", "csv", "--out", tmp_path / "bad")
+        assert p.returncode == 2 and "--imu-columns" in one_line_error(p)
+
     def test_end_to_end(self, tmp_path):
         out = tmp_path / "walk"
         p = relvis("run", f"{WALK}/video.mp4", "--imu", f"{WALK}/imu.csv", "--imu-format", "phone",
