@@ -224,3 +224,28 @@ def test_cuda_run_equals_cpu_and_launches_no_cpu_kernel(tmp_path, rng, monkeypat
         for key, v in recs["cpu"].items():
             assert recs["cuda:0"][key] == pytest.approx(v, rel=1e-12, abs=0) if key.startswith("lam") else \
                 recs["cuda:0"][key] == v, key
+
+
+def test_an_internal_error_is_recorded_as_one(tmp_path, rng, monkeypatch):
+    """A bug mid-stream propagates (the CLI shows its traceback, exit 1) and summary.json says so, listing only
+    files that exist; the frames before are in a readable frames.parquet."""
+    from relvis_warp.stream import FrameStream
+
+    real = FrameStream.step
+    calls = {"n": 0}
+
+    def step(self, *a, **kw):
+        calls["n"] += 1
+        if calls["n"] == 40:
+            raise RuntimeError("boom")
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(FrameStream, "step", step)
+    cfg = PipelineConfig(out=str(tmp_path), batch=8, device="cpu", progress=False, plots=False)
+    with pytest.raises(RuntimeError, match="boom"):
+        Pipeline(cfg).run(stream(rng, 60))
+    rec, summ = read(tmp_path)
+    assert summ["stopped"] == "error" and summ["error"] == "internal error: RuntimeError: boom"
+    assert summ["frames"] == 39 and len(rec["frame"]) == 39
+    assert all(os.path.exists(os.path.join(tmp_path, f)) for f in summ["outputs"])
+    assert not os.path.exists(os.path.join(tmp_path, ".relvis.lock"))
