@@ -404,7 +404,7 @@ class _NvdecReader:
         self.demux = None
 
 
-class NvdecSource(FrameSource):
+class NvdecSource(_video.VideoSource):
     """A video file decoded by NVDEC through PyNvVideoCodec; frames are ``(H, W, 3)`` uint8 ``wp.array`` s on the
     CUDA device (see the module docstring for colour, buffering and stream rules).
 
@@ -434,17 +434,13 @@ class NvdecSource(FrameSource):
     """Frames are ``wp.array`` s on :attr:`device` (the pipeline skips its host-to-device upload)."""
     _allow_cpu = False  # tests drive the source with a stand-in PyNvVideoCodec on the CPU (host "surfaces")
 
-    # The pass logic is VideoSource's own (the same functions, not a copy), so start/stop/step, the choice between
-    # container timestamps and index/fps, the timestamp checks and the early-end warning are identical by construction.
-    _open = _video.VideoSource._open
-    _release = _video.VideoSource._release
-    _stamp = _video.VideoSource._stamp
-    _generate = _video.VideoSource._generate
+    # The pass logic (start/stop/step, container timestamps or index/fps, the timestamp repair, the early-end
+    # warning, info and close) is VideoSource's, inherited: only the reader and the frames differ.
 
     def __init__(self, path, device="cuda:0", *, start: int = 0, stop: int | None = None, step: int = 1,
                  order: str = "bgr", ring: int = 8, chroma: str = "nearest", color: str = "opencv",
                  matrix: str | None = None, full_range: bool | None = None, rotate: str = "auto"):
-        super().__init__()
+        FrameSource.__init__(self)  # not VideoSource's: the reader and its checks are this class's own
         self._path = _fspath(path)
         self._start, self._stop, self._step = _check_range(start, stop, step)
         if order not in ORDERS:
@@ -575,15 +571,3 @@ class NvdecSource(FrameSource):
         """The stream the decoder copies surfaces on (conversions run on the current stream after waiting for it)."""
         return self._dec_stream
 
-    def info(self) -> dict:
-        d = super().info()
-        d.update(self._meta)
-        d["timestamps"] = self._ts_mode
-        d["timestamps_repaired"] = self._ts_repaired
-        return d
-
-    def close(self) -> None:
-        super().close()
-        self._pending = None
-        for r in list(self._readers):
-            self._release(r)
