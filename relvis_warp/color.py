@@ -21,7 +21,7 @@ import warp as wp
 from ._arrays import get_device, read_arg, resolve_device
 from .kernels import color as _k
 
-__all__ = ["CHROMA", "KR_KB", "MATRICES", "ORDERS", "ROTATIONS", "coefficients", "nv12_to_bgr"]
+__all__ = ["matrix_name", "CHROMA", "KR_KB", "MATRICES", "ORDERS", "ROTATIONS", "coefficients", "nv12_to_bgr"]
 
 KR_KB = {"bt601": (0.299, 0.114), "bt709": (0.2126, 0.0722)}
 """The luma weights (Kr, Kb) of each matrix (ITU-R BT.601 and BT.709); Kg = 1 - Kr - Kb."""
@@ -34,7 +34,9 @@ ROTATIONS = {0: _k.ROT_NONE, 90: _k.ROT_CW90, 180: _k.ROT_180, 270: _k.ROT_CCW90
 270 -> ``ROTATE_90_COUNTERCLOCKWISE``) and the kernel's codes."""
 
 
-def _matrix(matrix) -> str:
+def matrix_name(matrix) -> str:
+    """The canonical name of a colour matrix (``"bt601"``, ``"bt709"``; ``"BT.709"``, ``"bt-601"`` accepted), or
+    ``ValueError`` naming the choices."""
     if not isinstance(matrix, str) or matrix.lower().replace(".", "").replace("-", "") not in KR_KB:
         raise ValueError(f"matrix: expected one of {MATRICES}, got {matrix!r}")
     return matrix.lower().replace(".", "").replace("-", "")
@@ -49,7 +51,7 @@ def _flag(value, name: str) -> bool:
 def exact_coefficients(matrix: str = "bt709", full_range: bool = False) -> dict:
     """The exact (float64) conversion: ``{"y0", "a", "crv", "cgu", "cgv", "cbu"}`` with
     ``R = a (Y - y0) + crv V'``, ``G = a (Y - y0) - cgu U' - cgv V'``, ``B = a (Y - y0) + cbu U'``, ``U' = U - 128``."""
-    kr, kb = KR_KB[_matrix(matrix)]
+    kr, kb = KR_KB[matrix_name(matrix)]
     kg = 1.0 - kr - kb
     a, s, y0 = (1.0, 1.0, 0) if _flag(full_range, "full_range") else (255.0 / 219.0, 255.0 / 224.0, 16)
     return {"y0": y0, "a": a, "crv": s * 2.0 * (1.0 - kr), "cgu": s * 2.0 * kb * (1.0 - kb) / kg,
@@ -151,7 +153,7 @@ class Nv12Params:
     def __init__(self, width, height, *, matrix="bt709", full_range=False, order="bgr", chroma="nearest",
                  rotate=0, cw=None):
         self.width, self.height = _check_size(width, "width"), _check_size(height, "height")
-        self.matrix = _matrix(matrix)
+        self.matrix = matrix_name(matrix)
         self.full_range = _flag(full_range, "full_range")
         if order not in ORDERS:
             raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")

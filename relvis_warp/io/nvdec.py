@@ -50,10 +50,10 @@ import numpy as np
 import warp as wp
 
 from .._arrays import get_device
-from ..color import CHROMA, ORDERS, Nv12Params, _matrix, launch_nv12, nv12_to_bgr
+from ..color import CHROMA, ORDERS, Nv12Params, launch_nv12, matrix_name, nv12_to_bgr
 from ..errors import RelvisError, SourceError, warn
 from . import video as _video
-from .video import FrameSource, _check_range, _fspath
+from .video import FrameSource
 
 __all__ = ["EXTRA", "NvdecSource", "NvdecUnavailable", "NvdecUnsupported", "available", "nv12_to_bgr",
            "pynvvideocodec", "use_nvdec"]
@@ -441,8 +441,7 @@ class NvdecSource(_video.VideoSource):
                  order: str = "bgr", ring: int = 8, chroma: str = "nearest", color: str = "opencv",
                  matrix: str | None = None, full_range: bool | None = None, rotate: str = "auto"):
         FrameSource.__init__(self)  # not VideoSource's: the reader and its checks are this class's own
-        self._path = _fspath(path)
-        self._start, self._stop, self._step = _check_range(start, stop, step)
+        self._set_range(path, start, stop, step)
         if order not in ORDERS:
             raise ValueError(f"order: expected one of {ORDERS}, got {order!r}")
         if chroma not in CHROMA:
@@ -454,7 +453,7 @@ class NvdecSource(_video.VideoSource):
         if isinstance(ring, (bool, np.bool_)) or not isinstance(ring, (int, np.integer)) or ring < 2:
             raise ValueError(f"ring: expected an integer >= 2 (frame buffers per pass), got {ring!r}")
         if matrix is not None:
-            matrix = _matrix(matrix)
+            matrix = matrix_name(matrix)
         if full_range is not None and not isinstance(full_range, (bool, np.bool_)):
             raise TypeError(f"full_range: expected True, False or None, got {full_range!r}")
         self._order, self._ring, self._chroma, self._policy = order, int(ring), chroma, color

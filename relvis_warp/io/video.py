@@ -547,12 +547,11 @@ class VideoSource(FrameSource):
 
     def __init__(self, path, backend: str = "opencv", *, start: int = 0, stop: int | None = None, step: int = 1):
         super().__init__()
-        self._path = _fspath(path)
         if backend not in CPU_BACKENDS:
             hint = " (use open_source(path, backend=...) or NvdecSource for it)" if backend in BACKENDS else ""
             raise ValueError(f"backend: expected one of {CPU_BACKENDS}, got {backend!r}{hint}")
         self._kind = backend
-        self._start, self._stop, self._step = _check_range(start, stop, step)
+        self._set_range(path, start, stop, step)
         if not os.path.exists(self._path):
             raise SourceError("no such file", path=self._path)
         if os.path.isdir(self._path):
@@ -570,6 +569,11 @@ class VideoSource(FrameSource):
 
     def _new_reader(self):
         return (_CvReader if self._kind == "opencv" else _AvReader)(self._path)
+
+    def _set_range(self, path, start, stop, step) -> None:
+        """The file and the selection, checked (shared with the GPU decoder's source, a subclass)."""
+        self._path = _fspath(path)
+        self._start, self._stop, self._step = _check_range(start, stop, step)
 
     def _open(self) -> _Position:
         reader = self._new_reader()
