@@ -309,12 +309,12 @@ class Pipeline:
             if name:
                 run.written.add(name)
 
-
     def _stage(self, frame_shape, run: _Run, order: str) -> FrameStream:
         cfg = self.config
         shape = tuple(int(x) for x in frame_shape)
         if len(shape) == 2:
             shape = shape + (1,)
+        _check_memory(shape, cfg.k, self.device)  # before any allocation
         density = bool(cfg.features) and cfg.plots
         run.stage = FrameStream(
             shape, cfg.k, n_maps=len(run.axes), delta=cfg.delta, zero=cfg.zero, out_of_range=cfg.out_of_range,
@@ -322,7 +322,6 @@ class Pipeline:
             fast_threshold=cfg.fast_threshold if "fast" in cfg.features else None, batch=cfg.batch,
             keep_first=_DENSITY_FRAMES if density else 0, view=cfg.plots, device=self.device)
         run.shape = shape
-        _check_memory(shape, cfg.k, self.device)
         host = [f for f in cfg.features if f != "fast"]
         if host:
             from .features import make_detector
