@@ -308,6 +308,8 @@ class Pipeline:
             name = run.writer.close()
             if name:
                 run.written.add(name)
+            # the frames of the run are the rows on disk, whichever instruction an interrupt arrived at
+            self.summary.frames = run.writer.rows_on_disk() if name else 0
 
     def _stage(self, frame_shape, run: _Run, order: str) -> FrameStream:
         cfg = self.config
@@ -426,7 +428,10 @@ class Pipeline:
             run.writer.write(self._records(run, batch.result(), rows))
 
     def _records(self, run: _Run, cols: dict, rows: list[dict]) -> dict:
-        """One batch as record columns: the host's per-frame values, then the stage's, named by colour."""
+        """One batch as record columns: the host's per-frame values, then the stage's, named by colour. An interrupt
+        between a frame's step and its record leaves the stage one frame ahead: only frames with a record count."""
+        n = len(rows)
+        cols = {k: v[:n] for k, v in cols.items()}
         out: dict[str, list | np.ndarray] = {}
         for key in rows[0]:
             out[key] = [r.get(key) for r in rows]

@@ -165,6 +165,17 @@ class RecordWriter:
         self._writer.write_table(table, row_group_size=max(ROW_GROUP_ROWS, table.num_rows))
         self._buf, self._buffered = [], 0
 
+    def rows_on_disk(self) -> int:
+        """The rows in the final file (after :meth:`close`; 0 if there is none): read from the file itself."""
+        if not os.path.exists(self.path) or self._writer is not None or self._fh is not None:
+            return 0
+        if self.parquet:
+            import pyarrow.parquet as pq
+
+            return int(pq.read_metadata(self.path).num_rows)
+        with open(self.path, newline="") as f:
+            return max(sum(1 for _ in f) - 1, 0)
+
     def close(self) -> str | None:
         """Finish the file and give it its final name; returns the final file name (None if nothing was written:
         then no file is left)."""
