@@ -48,6 +48,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from ._arrays import init
+
 EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_INTERRUPT = 0, 1, 2, 130
 
 #: kernel families, in the order they run (``--kernels`` takes these names; "ceilings" always run first)
@@ -1250,7 +1252,7 @@ def run(device=None, *, quick: bool = False, sizes: str | None = None, repeats: 
     """
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    wp.init()
+    init()  # the package's one quiet start of Warp
     picked = _parse_kernels(kernels)
     vectors, frames = _parse_sizes(sizes, quick)
     dtypes = _parse_dtypes(dtype)
@@ -1390,9 +1392,6 @@ def main(args=None) -> int:
     stderr); 1 a measurement failed (the others are printed and written); 130 interrupted."""
     if args is None or isinstance(args, (list, tuple)):
         args = _parser().parse_args(args)
-    from .cli import _quiet_warp
-
-    _quiet_warp()
     try:
         rows = run(args.device, quick=args.quick, sizes=args.sizes, repeats=args.repeats, kernels=args.kernels,
                    dtype=args.dtype, json_path=args.json, graphs=not args.no_graph, baselines=not args.no_baseline)

@@ -49,7 +49,7 @@ from collections import deque
 import numpy as np
 import warp as wp
 
-from .._arrays import get_device
+from .._arrays import get_device, init
 from ..color import CHROMA, ORDERS, Nv12Params, launch_nv12, matrix_name, nv12_to_bgr
 from ..errors import RelvisError, SourceError, warn
 from . import video as _video
@@ -104,7 +104,7 @@ def available() -> bool:
 def use_nvdec(device) -> bool:
     """``backend="auto"``'s choice: NVDEC when ``device`` (None: the default device) is CUDA and PyNvVideoCodec
     imports."""
-    wp.init()
+    init()
     if device is None:
         cuda = wp.is_cuda_available()
     else:
