@@ -174,3 +174,128 @@ def test_fused_composition_torch(benchmark, bench_device, res, frames):
     n = frames[0].size
     _info(benchmark, "fused pass", res, bench_device, "torch composition", (9 + MAPS) * n, n)
     benchmark(step)
+
+
+# -- CPU: the fused pass against the OpenCV + NumPy composition, interleaved ---------------------------------------
+#
+# The composition computes every output of the pass the way an OpenCV user would: a uint8 ring of differences
+# (cv2.absdiff), N in uint16 (cv2.add / cv2.subtract), the saturating view (cv2.convertScaleAbs), the map images
+# (cv2.LUT), the histograms of the frame and the view (cv2.calcHist per channel) and each map's strict-green count
+# (cv2.split, cv2.compare, cv2.bitwise_and, cv2.countNonZero). Run ``python benchmarks/bench_frames.py``.
+
+CONFIGS = {
+    # name: (shape, k, maps, write the map images)
+    "720p k4 m3": ((720, 1280, 3), 4, 3, True),
+    "1080p k4 m3": ((1080, 1920, 3), 4, 3, True),
+    "4K k4 m3": ((2160, 3840, 3), 4, 3, True),
+    "run 960x1280 k2 m7": ((960, 1280, 3), 2, 7, False),
+}
+
+
+def _composition(frames, k, luts, write_maps):
+    import cv2
+
+    h, w, c = frames.shape[1:]
+    ring = np.zeros((max(k - 1, 1), h, w, c), np.uint8)
+    acc = np.zeros((h, w, c), np.uint16)
+    st = {"i": 1, "prev": frames[0].copy()}
+
+    def step():
+        i = st["i"]
+        cur = frames[i % len(frames)]
+        d = cv2.absdiff(cur, st["prev"])
+        slot = (i - 1) % (k - 1)
+        if i > k - 1:
+            cv2.subtract(acc, ring[slot], dst=acc, dtype=cv2.CV_16U)
+        cv2.add(acc, d, dst=acc, dtype=cv2.CV_16U)
+        ring[slot] = d
+        st["prev"] = cur
+        view = cv2.convertScaleAbs(acc)
+        hists = [cv2.calcHist([cur], [ch], None, [256], [0, 256]) for ch in range(c)]
+        hists += [cv2.calcHist([view], [ch], None, [256], [0, 256]) for ch in range(c)]
+        green = []
+        for lut in luts:
+            mp = cv2.LUT(cur, lut)
+            b, g, r = cv2.split(mp)
+            green.append(cv2.countNonZero(cv2.bitwise_and(cv2.compare(g, b, cv2.CMP_GT),
+                                                          cv2.compare(g, r, cv2.CMP_GT))))
+        st["i"] = i + 1
+        return hists, green
+
+    return step
+
+
+def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real"):
+    """Median ms of :class:`relvis_warp.FramePass` (each CPU thread count) and the OpenCV composition per config,
+    timed round-robin. Frames: the phone recording resized (``content="real"``, when present) or a synthetic moving
+    texture. Returns rows ``{config, content, impl, threads, ms}``."""
+    import cv2
+    from interleave import real_frames
+    from interleave import rounds as run_rounds
+
+    from relvis_warp import _threads
+
+    saved = _threads.cpu_threads()
+    rows = []
+    try:
+        for name in configs:
+            shape, k, m, wm = CONFIGS[name]
+            fr = real_frames(shape[:2], 6) if content == "real" else None
+            kind = "real" if fr is not None else "synthetic"
+            if fr is None:
+                rng = np.random.default_rng(0)
+                base = rng.integers(0, 256, size=shape, dtype=np.uint8)
+                fr = np.stack([np.roll(base, 3 * i, axis=1) // 2 + rng.integers(0, 64, size=shape, dtype=np.uint8)
+                               for i in range(6)])
+            lam = np.linspace(0.5, 200.0, m)
+            luts = F.sensor_lut(lam, device="cpu").numpy()
+            dev = [wp.array(f, dtype=wp.uint8, device="cpu") for f in fr]
+            smp = [wp.array(lam * (1.0 + 0.01 * i), dtype=wp.float64, device="cpu") for i in range(6)]
+            contenders = {}
+            for t in threads:
+                if _threads:
+                    _threads.set_cpu_threads(t)
+                fp = F.FramePass(shape, k, n_maps=m, write_maps=wm, write_view=True, device="cpu")
+                it = iter(range(1 << 62))
+
+                def relvis(fp=fp, it=it, dev=dev, smp=smp):
+                    i = next(it) % 6
+                    fp.update(dev[i], smp[i])
+
+                contenders[("relvis FramePass", t)] = relvis
+            contenders[("cv2 + numpy composition", cv2.getNumThreads())] = _composition(fr, k, luts, wm)
+            med = run_rounds(contenders, rounds)
+            for (impl, t), s in med.items():
+                rows.append(dict(config=name, content=kind, impl=impl, threads=t, ms=s * 1e3))
+    finally:
+        if _threads:
+            _threads.set_cpu_threads(saved)
+    return rows
+
+
+def test_interleaved_cpu():
+    """The interleaved CPU comparison, short (3 rounds, 720p only); the figures go to the captured output."""
+    from interleave import table
+
+    print("\n" + table(interleaved(configs=("720p k4 m3",), rounds=3), ("config",), lambda r: "cv2" in r["impl"]))
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    from interleave import cpu_info, table
+
+    p = argparse.ArgumentParser(description="the fused pass against the OpenCV composition, interleaved, CPU")
+    p.add_argument("--configs", default=",".join(CONFIGS))
+    p.add_argument("--threads", default="1,2")
+    p.add_argument("--rounds", type=int, default=15)
+    p.add_argument("--content", default="real", choices=["real", "synthetic"])
+    p.add_argument("--json", default=None)
+    a = p.parse_args()
+    res = interleaved(tuple(a.configs.split(",")), tuple(int(t) for t in a.threads.split(",")), a.rounds, a.content)
+    print(cpu_info())
+    print(table(res, ("config",), lambda r: "cv2" in r["impl"]))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=1)

@@ -8,7 +8,9 @@ Baselines: ``cv2.calcHist`` once per channel; ``np.bincount`` / ``torch.bincount
 256 * channel (one pass for all channels). Every timed call ends with a device sync.
 ``RELVIS_BENCH_FRAMES`` picks frame sizes (comma-separated names from FRAMES).
 Run: ``pytest benchmarks/bench_histogram.py --benchmark-json=bench.json`` then
-``python benchmarks/report.py bench.json``.
+``python benchmarks/report.py bench.json``. The CPU comparison with the contenders interleaved in one run (relvis at
+each thread count, ``cv2.calcHist`` and ``np.bincount`` per channel, random and real frames):
+``python benchmarks/bench_histogram.py`` (see :func:`interleaved`).
 """
 
 import os
@@ -17,6 +19,8 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import graph_or_plain, sync, torch_or_skip
+from interleave import header, real_frames
+from interleave import rounds as run_rounds
 
 from relvis_warp.histogram import histogram
 
@@ -120,3 +124,115 @@ def test_torch_bincount(benchmark, bench_device, size):
     np.testing.assert_array_equal(run().cpu().numpy().reshape(C, 256), _ref(host))
     _info(benchmark, size, bench_device, "torch.bincount (channel offsets)")
     benchmark(run)
+
+
+# -- CPU contenders interleaved in one run -------------------------------------------------------------------------
+#
+# pytest-benchmark times each test on its own, minutes apart; on a shared 2-core machine that drifts more than the
+# differences measured here. ``interleaved`` times every contender once per round, round after round
+# (:func:`interleave.rounds`), so all see the same machine state. Frames: random (every bin equally likely: the easy
+# case for counting) and real content (the phone recording in ../shared/data, resized: long runs of equal values, the
+# hard case for read-modify-write counting). Run ``python benchmarks/bench_histogram.py`` (``--threads 1,2
+# --rounds 31 --frames 720p,1080p,4K``).
+
+
+def _real_frame(size):
+    """Frame 30 of the phone recording (past the first second: a typical frame, not the first) resized to ``size``,
+    or None without OpenCV or the recording."""
+    fr = real_frames(FRAMES[size], 1, skip=29)
+    return None if fr is None else fr[0]
+
+
+def interleaved(sizes=("720p", "1080p", "4K"), threads=(1, 2), rounds=31, content=("random", "real")):
+    """Median ms of relvis (each thread count) and the CPU baselines on one uint8 RGB frame, timed round-robin.
+
+    Returns rows ``{size, content, impl, threads, ms}``. relvis: a ``wp.array`` frame with ``out=`` (no allocation),
+    and NumPy in/out; baselines: ``cv2.calcHist`` per channel, ``np.bincount`` per channel, and one ``np.bincount``
+    of the bytes offset by 256 * channel.
+    """
+    from relvis_warp import _threads
+
+    try:
+        import cv2
+    except ImportError:
+        cv2 = None
+    saved = _threads.cpu_threads()
+    rows = []
+    try:
+        for size in sizes:
+            for kind in content:
+                host = _frame(size) if kind == "random" else _real_frame(size)
+                if host is None:
+                    continue
+                ref = _ref(host)
+                img = wp.array(host, dtype=wp.uint8, device="cpu")
+                out = wp.empty((C, 256), dtype=wp.int64, device="cpu")
+                hout = np.empty((C, 256), np.int64)
+                contenders = {}
+                for t in threads:
+                    def relvis(t=t, img=img, out=out):
+                        _threads.set_cpu_threads(t)
+                        histogram(img, out=out)
+
+                    def relvis_np(t=t, host=host, hout=hout):
+                        _threads.set_cpu_threads(t)
+                        histogram(host, out=hout, device="cpu")
+
+                    contenders[("relvis wp.array", t)] = relvis
+                    contenders[("relvis numpy in/out", t)] = relvis_np
+                if cv2 is not None:
+                    nt = cv2.getNumThreads()
+                    contenders[("cv2.calcHist x3", nt)] = lambda host=host: [
+                        cv2.calcHist([host], [c], None, [256], [0, 256]) for c in range(C)]
+                contenders[("np.bincount x3 (per channel)", 1)] = lambda host=host: [
+                    np.bincount(host[..., c].ravel(), minlength=256) for c in range(C)]
+                contenders[("np.bincount (channel offsets)", 1)] = lambda host=host: np.bincount(
+                    (host.reshape(-1, C) + OFFSETS).ravel(), minlength=C * 256)
+
+                def check(contenders=contenders, out=out, hout=hout, ref=ref):  # every thread count: the exact counts
+                    for t in threads:
+                        contenders[("relvis wp.array", t)]()
+                        np.testing.assert_array_equal(out.numpy(), ref)
+                        contenders[("relvis numpy in/out", t)]()
+                        np.testing.assert_array_equal(hout, ref)
+
+                for (impl, t), sec in run_rounds(contenders, rounds, check=check).items():
+                    rows.append(dict(size=size, content=kind, impl=impl, threads=t, ms=sec * 1e3))
+    finally:
+        _threads.set_cpu_threads(saved)
+    return rows
+
+
+def format_rows(rows):
+    """A text table with each row's ratio to the same frame's cv2.calcHist row (or the first baseline)."""
+    lines = [f"{'size':6} {'content':8} {'impl':32} {'thr':>4} {'median ms':>10} {'vs cv2':>8}"]
+    for r in rows:
+        same = [b for b in rows if b["size"] == r["size"] and b["content"] == r["content"]]
+        base = next((b for b in same if b["impl"].startswith("cv2")), same[-1])
+        lines.append(f"{r['size']:6} {r['content']:8} {r['impl']:32} {r['threads']!s:>4} {r['ms']:10.3f} "
+                     f"{r['ms'] / base['ms']:7.2f}x")
+    return "\n".join(lines)
+
+
+def test_interleaved_cpu(size):
+    """The interleaved CPU comparison, short (7 rounds); the figures go to the captured output."""
+    print("\n" + header() + "\n" + format_rows(interleaved(sizes=(size,), rounds=7)))
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frames", default=",".join(SIZES))
+    p.add_argument("--threads", default="1,2")
+    p.add_argument("--rounds", type=int, default=31)
+    p.add_argument("--json", default=None)
+    a = p.parse_args()
+    print(header())
+    res = interleaved(sizes=tuple(a.frames.split(",")), threads=tuple(int(t) for t in a.threads.split(",")),
+                      rounds=a.rounds)
+    print(format_rows(res))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=1)

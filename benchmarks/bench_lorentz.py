@@ -4,19 +4,34 @@ Bytes moved (the minimal traffic): a float32 four-vector is read once and writte
 (64 for float64); the single velocity or angle set is broadcast and stays in cache. The "copy" rows
 are the ceiling: a device-to-device copy of the same four-vectors (same bytes read and written).
 Run: ``pytest benchmarks/bench_lorentz.py --benchmark-json=bench.json`` then
-``python benchmarks/report.py bench.json``.
+``python benchmarks/report.py bench.json``. The CPU comparison with the contenders interleaved in one run (relvis
+at each thread count, NumPy ``x @ L.T``): ``OPENBLAS_THREAD_TIMEOUT=4 python benchmarks/bench_lorentz.py``
+(see :func:`interleaved`).
 """
 
 import numpy as np
 import pytest
 import warp as wp
 from conftest import graph_or_plain, sync, torch_or_skip
+from interleave import blas_threads, header
+from interleave import rounds as run_rounds
 
 import relvis_warp as rv
-from relvis_warp.bench import _np_boost_matrix, _torch_boost  # the baselines relvis bench times too
+from relvis_warp.bench import _torch_boost  # the baseline relvis bench times too
 
 BETA = np.array([0.3, -0.2, 0.5])
 ANGLES = (0.1, 0.2, 0.3, 0.05, 0.1, 0.15)
+
+
+def _np_boost_matrix(beta):
+    """The passive boost matrix for velocity ``beta`` (float64, NumPy): the reference the kernel is checked against."""
+    beta = np.asarray(beta, np.float64)
+    g = 1 / np.sqrt(1 - beta @ beta)
+    m = np.eye(4)
+    m[0, 0] = g
+    m[0, 1:] = m[1:, 0] = -g * beta
+    m[1:, 1:] += g * g / (1 + g) * np.outer(beta, beta)
+    return m
 
 
 def _np_rotation4d():
@@ -121,3 +136,103 @@ def test_torch(benchmark, bench_device, n, dt, kernel):
     run()
     _info(benchmark, kernel, n, dt, bench_device, "torch elementwise" if kernel == "boost" else "torch x @ R.T")
     benchmark(run)
+
+
+# -- CPU contenders interleaved in one run -------------------------------------------------------------------------
+#
+# pytest-benchmark times each test on its own, minutes apart; on a shared 2-core machine that drifts more than the
+# differences measured here. ``interleaved`` times every contender once per round, round after round
+# (:func:`interleave.rounds`), so they all see the same machine state; the medians are then comparable. Run
+# ``python benchmarks/bench_lorentz.py`` (add ``--threads 1,2 --n 1048576 --rounds 31``), or the quick pytest form
+# ``test_interleaved_cpu``.
+
+
+def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.float64), kernels=("boost",)):
+    """Median ms of relvis (each thread count) and NumPy on ``n`` CPU four-vectors, timed round-robin.
+
+    Returns rows ``{kernel, dtype, impl, threads, ms}``; relvis times a ``wp.array`` in and ``out=`` (no
+    allocation), NumPy ``np.matmul(x, L.T, out=)`` and the allocating ``x @ L.T`` (BLAS at its default threads).
+    """
+    from relvis_warp import _threads
+
+    blas = blas_threads()
+    saved = _threads.cpu_threads()
+    rows = []
+    try:
+        for kernel in kernels:
+            for dt in dtypes:
+                x, wx = _data(n, dt, "cpu")
+                out = wp.empty_like(wx)
+                M = (_np_boost_matrix(BETA) if kernel == "boost" else _np_rotation4d()).astype(dt)
+                Mt = np.ascontiguousarray(M.T)
+                hout = np.empty_like(x)
+                if kernel == "boost":
+                    beta = wp.array(BETA.astype(dt), device="cpu")
+
+                    def relvis(beta=beta, wx=wx, out=out):
+                        rv.boost(wx, beta, out=out, check=False)
+                else:
+                    ang = [wp.array(np.array([a], dt), device="cpu") for a in ANGLES]
+
+                    def relvis(ang=ang, wx=wx, out=out):
+                        rv.rotate4d(wx, *ang, out=out)
+
+                contenders = {}
+                for t in threads:
+                    def run(t=t, relvis=relvis):
+                        _threads.set_cpu_threads(t)
+                        relvis()
+
+                    contenders[("relvis", t)] = run
+                contenders[(f"numpy matmul out= (BLAS {blas} thr)", blas)] = lambda x=x, M=M, hout=hout: np.matmul(
+                    x, M.T, out=hout)
+                contenders[(f"numpy x @ L.T (BLAS {blas} thr)", blas)] = lambda x=x, Mt=Mt: x @ Mt
+
+                def check(x=x, M=M, out=out):  # after the warm-up (compile, load, fault the pages in)
+                    ref = x[:1000].astype(np.float64) @ np.asarray(M, np.float64).T
+                    np.testing.assert_allclose(out.numpy()[:1000], ref, rtol=1e-4, atol=1e-4)
+
+                for (impl, t), sec in run_rounds(contenders, rounds, check=check).items():
+                    rows.append(dict(kernel=kernel, dtype=np.dtype(dt).name, n=n, impl=impl, threads=t,
+                                     ms=sec * 1e3))
+    finally:
+        _threads.set_cpu_threads(saved)
+    return rows
+
+
+def format_rows(rows):
+    """A text table with each row's ratio to the same group's first NumPy row (the ``out=`` matmul)."""
+    lines = [f"{'kernel':9} {'dtype':8} {'n':>9} {'impl':38} {'thr':>4} {'median ms':>10} {'vs NumPy':>9}"]
+    for r in rows:
+        base = next(b for b in rows if b["kernel"] == r["kernel"] and b["dtype"] == r["dtype"]
+                    and b["impl"].startswith("numpy"))
+        lines.append(f"{r['kernel']:9} {r['dtype']:8} {r['n']:9d} {r['impl']:38} {r['threads']!s:>4} "
+                     f"{r['ms']:10.3f} {r['ms'] / base['ms']:8.2f}x")
+    return "\n".join(lines)
+
+
+def test_interleaved_cpu(n):
+    """The interleaved CPU comparison, short (7 rounds, 1M vectors at most); the figures go to the captured output."""
+    if n > 1 << 20:
+        pytest.skip("the quick form runs 1M four-vectors; run the script for larger sizes")
+    print("\n" + header() + "\n" + format_rows(interleaved(n=n, rounds=7, kernels=("boost", "rotate4d"))))
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=1 << 20)
+    p.add_argument("--threads", default="1,2")
+    p.add_argument("--rounds", type=int, default=31)
+    p.add_argument("--kernels", default="boost,rotate4d")
+    p.add_argument("--json", default=None)
+    a = p.parse_args()
+    print(header())
+    res = interleaved(n=a.n, threads=tuple(int(t) for t in a.threads.split(",")), rounds=a.rounds,
+                      kernels=tuple(a.kernels.split(",")))
+    print(format_rows(res))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=1)

@@ -30,8 +30,9 @@ Rotation ``rot`` (the output shape is the rotated one): 0 none; 1 clockwise by 9
 ``ROTATE_90_CLOCKWISE``: ``out[r, c] = src[H - 1 - c, r]``); 2 by 180; 3 counter-clockwise by 90
 (``out[r, c] = src[c, W - 1 - r]``). ``swap = 0`` writes B, G, R; ``swap = 1`` R, G, B.
 
-Row kernel: thread ``(r, t)`` writes output columns ``[t chunk, (t + 1) chunk)`` of output row ``r``: one pixel per
-thread on CUDA (``chunk = 1``), a whole row on the CPU backend (which runs a launch on one thread).
+Row kernel: thread ``(r, t)`` writes output columns ``[t chunk, (t + 1) chunk)`` of output row ``row0 + r``: one pixel
+per thread on CUDA (``chunk = 1``, ``row0 = 0``), a whole row on the CPU backend (which runs a launch on one thread;
+``relvis_warp.color`` launches bands of rows side by side, each from its own ``row0``).
 """
 
 import warp as wp
@@ -63,8 +64,9 @@ def _saturate(acc: int) -> wp.uint8:
 @wp.kernel(enable_backward=False)
 def _nv12_to_bgr(y: wp.array2d(dtype=wp.uint8), uv: wp.array2d(dtype=wp.uint8), width: int, height: int, cw: int,
                  ch: int, y0: int, cy: int, crv: int, cgu: int, cgv: int, cbu: int, bilinear: int, swap: int,
-                 rot: int, out: wp.array3d(dtype=wp.uint8), chunk: int):
-    r, t = wp.tid()
+                 rot: int, row0: int, out: wp.array3d(dtype=wp.uint8), chunk: int):
+    rr, t = wp.tid()
+    r = rr + row0  # the output row: a CPU band launches rows [row0, row0 + its rows)
     ow = out.shape[1]
     c_end = wp.min(t * chunk + chunk, ow)
     for c in range(t * chunk, c_end):

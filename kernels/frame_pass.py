@@ -2,13 +2,23 @@
 
 Per frame, with M map axes, and all arguments fixed (so a CUDA graph can replay the launches):
 
-CPU (``_begin``, ``_pass_rows``, ``_end``): ``_begin`` (M x 256 threads) computes lambda of every map from the
-previous and current samples (Eq. 55, with the project's policies) and the map tables (Eq. 56) and zeroes the
-counters; the row kernel reads each byte once, updates the sliding-window N_k (Eq. 48), writes the requested map
-images and the uint8 view of N_k, counts the byte and the view into their histograms with plain increments (Warp's
-CPU backend runs threads one after another) and, per pixel, the strict-green test of each map; ``_end`` (M x C
-threads) pushes the image histogram through the tables (the map histograms: no pixel pass) and keeps the samples
-for the next frame.
+CPU (``_begin``, then one ``_pass_band`` launch per row band side by side on the package's thread pool, then
+``_joint`` and ``_end``): ``_begin`` (M x 256 threads) computes lambda of every map from the previous and current
+samples (Eq. 55, with the project's policies) and the map tables (Eq. 56). A band (``BANDS[(A, C)]``, whole rows of
+the frame) walks its bytes in groups of whole words and whole pixels (8 bytes for C = 1, 24 for C = 3, 16 for
+C = 4): per 8-byte word, Eq. 48's window with byte lanes in a uint64 (kernels/swar.py: one word load of the frame,
+the previous frame and the ring, N as four uint16 lanes per word; for k = 2 N is the new difference and nothing is
+read back), the uint8 view of N_k the same way, the requested map images (eight table lookups, one word store) and
+both histograms (plain increments into the band's own counters, pixel p into replica p % HIST_REPLICAS so runs of
+equal values do not serialise on one counter). Per pixel, one increment of a joint histogram of
+(G, max(B, R)) (and of (G, min(B, R)) when some table falls): every Eq. 56 table is monotone in v, so map m's green
+value lut[G] is strictly the largest iff max(B, R) < ps[G] (ps[G] the first index of G's plateau) for a
+non-decreasing table, iff min(B, R) > pe[G] for a non-increasing one; the green count of every map then comes from
+the joint histogram (``_joint``: prefix sums per G; ``_end``: one lookup per G and map), and the pass costs the same
+for 1 or 16 axes. A table that is neither (none is, but it is checked) is tested pixel by pixel. Bytes that do not
+fill a group at a band's end take the scalar form. ``_end`` (M x C threads) sums the band partials in band order
+(so results do not depend on the thread count), pushes the image histogram through the tables (the map histograms:
+no pixel pass) and keeps the samples for the next frame.
 
 CUDA (``_begin_tiled``, then :func:`pass_words`): two launches, designed for the copy bandwidth.
 
@@ -45,6 +55,7 @@ from functools import cache
 
 import warp as wp
 
+from . import swar as S
 from .histogram import MODE_DIRECT, accumulator
 from .sensor_map import (
     block_sync,
@@ -62,6 +73,7 @@ from .sensor_map import (
     vcmpltu4,
 )
 from .superimpose import KERNELS as _SI
+from .superimpose import mean16, mean32
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
@@ -71,6 +83,15 @@ MAX_BINS = 4 * 256  # C <= 4 channels x 256 values
 
 vec16i = wp.types.vector(MAX_MAPS, wp.int32)
 vec8u = wp.types.vector(8, wp.uint32)
+
+#: per-band CPU counters: [0, MAX_MAPS) direct green counts, then whether a table is non-increasing
+NEED_MIN = wp.constant(16)
+BAND_FLAGS = 20
+#: replica histograms of a CPU band: pixel p counts into replica p % HIST_REPLICAS, so runs of equal values (real
+#: frames, N's view) do not serialise on one counter's store-to-load round trip; (G, max) / (G, min) likewise
+HIST_REPLICAS = 4
+JOINT_REPLICAS = 2
+JOINT_BINS = 65536
 
 # pass_state: [0] frames seen, [1] ring slot, [2] window full, [3] have previous samples
 PASS_STATE = 4
@@ -222,18 +243,6 @@ def kind_get(t: wp.tile[wp.uint32, FLAG_WORDS], i: int) -> wp.uint32: ...
 
 
 @wp.func
-def mean16(s: wp.uint32, half: wp.uint32, magic: wp.uint64) -> wp.uint32:
-    """The "mean" view byte of a uint16 N: (s + d/2) // d as a multiply by ceil(2^32 / d) (exact: n d < 2^32 for
-    n < 2^17, d <= 257), truncated to 8 bits as ``display_value``'s uint8 conversion."""
-    return wp.uint32((wp.uint64(s + half) * magic) >> wp.uint64(32)) & wp.uint32(0xFF)
-
-
-@wp.func
-def mean32(s: wp.uint32, half: wp.uint32, denom: wp.uint32) -> wp.uint32:
-    return wp.uint32((wp.uint64(s) + wp.uint64(half)) / wp.uint64(denom)) & wp.uint32(0xFF)
-
-
-@wp.func
 def green_px(px: wp.uint32, g: int, ng: int, tab: wp.tile[wp.uint32, TAB_WORDS], thr: wp.tile[wp.uint32, TAB_WORDS],
              kinds: wp.tile[wp.uint32, FLAG_WORDS], special: int, cnt: vec8u) -> vec8u:
     """Count the pixel (channels 0..2 in bytes 0..2 of px) in every map where its green value is the strict maximum.
@@ -282,8 +291,8 @@ def green_px(px: wp.uint32, g: int, ng: int, tab: wp.tile[wp.uint32, TAB_WORDS],
 @wp.kernel(enable_backward=False)
 def _begin(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64), prev_lam: wp.array(dtype=wp.float64),
            state: wp.array(dtype=wp.int32), scale: wp.float64, eps: wp.float64, zero_policy: int, range_policy: int,
-           lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8), hist32: wp.array(dtype=wp.int32),
-           histn32: wp.array(dtype=wp.int32), green32: wp.array(dtype=wp.int32)):
+           lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8)):
+    """CPU, thread (m, v): lambda of map m (Eq. 55) and its table entry v (Eq. 56)."""
     m, v = wp.tid()
     # the first frame of a stream has no s[n-1]: lambda = scale (r = 0)
     lm = scale
@@ -292,13 +301,6 @@ def _begin(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64)
     lut[m, v] = map_value(v, lm)
     if v == 0:
         lam[m] = lm
-        green32[m] = 0
-    i = m * 256 + v
-    # zero the frame's counters (M * 256 threads >= MAX_BINS is not guaranteed: loop)
-    while i < MAX_BINS:
-        hist32[i] = 0
-        histn32[i] = 0
-        i += lut.shape[0] * 256
 
 
 @wp.func
@@ -313,24 +315,115 @@ def _advance(state: wp.array(dtype=wp.int32), diffs: int):
         state[2] = int(d >= diffs)
 
 
+@wp.func
+def _table_kinds(lut: wp.array2d(dtype=wp.uint8), m: int) -> int:
+    """Bit 0: table m is non-decreasing in v; bit 1: non-increasing (a constant table is both)."""
+    up = int(1)
+    down = int(2)
+    for v in range(1, 256):
+        a = S.byte_at_row(lut, m, v - 1)
+        b = S.byte_at_row(lut, m, v)
+        if b < a:
+            up = 0
+        if b > a:
+            down = 0
+    return up | down
+
+
+@wp.func
+def _green_kind(kinds: int) -> int:
+    """How a map's strict-green count is found: 0 from the (G, max) joint histogram (non-decreasing table),
+    1 from the (G, min) one (non-increasing), 2 by testing every pixel (neither; no Eq. 56 table is)."""
+    if kinds & 1 != 0:
+        return 0
+    if kinds & 2 != 0:
+        return 1
+    return 2
+
+
 @wp.kernel(enable_backward=False)
-def _end(hist32: wp.array(dtype=wp.int32), histn32: wp.array(dtype=wp.int32), green32: wp.array(dtype=wp.int32),
-         lut: wp.array2d(dtype=wp.uint8), lam: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64),
-         C: int, diffs: int, state: wp.array(dtype=wp.int32), hist: wp.array2d(dtype=wp.int64),
-         histn: wp.array2d(dtype=wp.int64), map_hist: wp.array3d(dtype=wp.int64), green: wp.array(dtype=wp.int64),
-         prev_s: wp.array(dtype=wp.float64), prev_lam: wp.array(dtype=wp.float64)):
+def _joint(j1: wp.array2d(dtype=wp.int32), j2: wp.array2d(dtype=wp.int32), flags: wp.array2d(dtype=wp.int32),
+           e1: wp.array2d(dtype=wp.int32), f2: wp.array2d(dtype=wp.int32)):
+    """CPU, after the bands, thread G: e1[G, t] = pixels (all bands) with green G and max(others) < t (t <= G);
+    f2[G, t] = pixels with green G and min(others) > t (t >= G), the latter only when some table is
+    non-increasing (``flags[0, NEED_MIN]``)."""
+    G = wp.tid()
+    nb = j1.shape[0]
+    nr = wp.static(JOINT_REPLICAS)
+    acc = int(0)
+    e1[G, 0] = 0
+    for x in range(G):
+        for j in range(nb):
+            for r in range(nr):
+                acc += j1[j, r * wp.static(JOINT_BINS) + G * 256 + x]
+        e1[G, x + 1] = acc
+    if flags[0, NEED_MIN] != 0:
+        acc = int(0)
+        f2[G, 255] = 0
+        x = int(255)
+        while x > G:
+            for j in range(nb):
+                for r in range(nr):
+                    acc += j2[j, r * wp.static(JOINT_BINS) + G * 256 + x]
+            f2[G, x - 1] = acc
+            x -= 1
+
+
+@wp.kernel(enable_backward=False)
+def _end(hist32: wp.array2d(dtype=wp.int32), histn32: wp.array2d(dtype=wp.int32), flags: wp.array2d(dtype=wp.int32),
+         e1: wp.array2d(dtype=wp.int32), f2: wp.array2d(dtype=wp.int32), lut: wp.array2d(dtype=wp.uint8),
+         lam: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64), n_maps: int, green_on: int, diffs: int,
+         state: wp.array(dtype=wp.int32), hist: wp.array2d(dtype=wp.int64), histn: wp.array2d(dtype=wp.int64),
+         map_hist: wp.array3d(dtype=wp.int64), green: wp.array(dtype=wp.int64), prev_s: wp.array(dtype=wp.float64),
+         prev_lam: wp.array(dtype=wp.float64)):
+    """CPU, after the bands, thread (m, c): the band partials summed in band order, the map histograms through
+    the tables (no pixel pass), map m's green count, the bookkeeping for the next frame."""
     m, c = wp.tid()
-    for v in range(256):
-        map_hist[m, c, v] = wp.int64(0)
-    for v in range(256):
-        w = int(lut[m, v])
-        map_hist[m, c, w] = map_hist[m, c, w] + wp.int64(hist32[c * 256 + v])
-    if m == 0:
+    nb = hist32.shape[0]
+    if m < n_maps:
         for v in range(256):
-            hist[c, v] = wp.int64(hist32[c * 256 + v])
-            histn[c, v] = wp.int64(histn32[c * 256 + v])
-    if c == 0:
-        green[m] = wp.int64(green32[m])
+            map_hist[m, c, v] = wp.int64(0)
+    nc = hist32.shape[1] // (256 * wp.static(HIST_REPLICAS))
+    for v in range(256):
+        h = int(0)
+        hn = int(0)
+        for j in range(nb):
+            for r in range(wp.static(HIST_REPLICAS)):
+                i = (r * nc + c) * 256 + v
+                h += hist32[j, i]
+                hn += histn32[j, i]
+        if m < n_maps:
+            w = int(lut[m, v])
+            map_hist[m, c, w] = map_hist[m, c, w] + wp.int64(h)
+        if m == 0:
+            hist[c, v] = wp.int64(h)
+            histn[c, v] = wp.int64(hn)
+    if c == 0 and m < n_maps:
+        kind = _green_kind(_table_kinds(lut, m))
+        tot = wp.int64(0)
+        if green_on == 0:
+            kind = 3  # fewer than 3 channels: no green
+        if kind == 0:
+            # strict green iff max(others) < ps[G], ps[G] the first index of G's plateau
+            ps = int(0)
+            for v in range(256):
+                if v > 0 and lut[m, v] != lut[m, v - 1]:
+                    ps = v
+                tot += wp.int64(e1[v, ps])
+        elif kind == 1:
+            # iff min(others) > pe[G], pe[G] the last index of G's plateau
+            pe = int(255)
+            v = int(255)
+            while v >= 0:
+                if v < 255 and lut[m, v] != lut[m, v + 1]:
+                    pe = v
+                tot += wp.int64(f2[v, pe])
+                v -= 1
+        elif kind == 2:
+            for j in range(nb):
+                tot += wp.int64(flags[j, m])
+        green[m] = tot
+    if c == 0 and m < n_maps:
         prev_s[m] = cur_s[m]
         if wp.isfinite(lam[m]):
             prev_lam[m] = lam[m]
@@ -338,71 +431,142 @@ def _end(hist32: wp.array(dtype=wp.int32), histn32: wp.array(dtype=wp.int32), gr
         _advance(state, diffs)
 
 
-def _build(A):
-    sfx = A.__name__
+def _build(A, C):
+    """The CPU band kernel for accumulator dtype A and C channels (see the module doc)."""
+    sfx = f"{A.__name__}_c{C}"
     window_update = _SI[A]["window_update"]
     display_value = _SI[A]["display_value"]
+    window_word = _SI[A]["window_word"]
+    display_word = _SI[A]["display_word"]
+    #: bytes a group: whole words and whole pixels
+    GROUP = {1: 8, 3: 24, 4: 16}[C]
+    WORDS = GROUP // 8
+    PIX = GROUP // C
+    R = HIST_REPLICAS
 
     @wp.func
-    def pixel(frame: wp.array(dtype=wp.uint8), p: int, C: int, first: int, slot: int, full: int,
-              prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
-              lut: wp.array2d(dtype=wp.uint8), maps: wp.array2d(dtype=wp.uint8), write_maps: int, mode: int,
-              denom: A, write_view: int, view: wp.array(dtype=wp.uint8), c: int) -> wp.vec2i:
-        """One byte (pixel p, channel c): returns (histogram bin of the byte, bin of the N_k view)."""
-        b = p * C + c
+    def byte_tail(frame: wp.array(dtype=wp.uint8), b: int, c: int, first: int, slot: int, full: int,
+                  prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
+                  lut: wp.array2d(dtype=wp.uint8), n_maps: int, write_maps: int, maps: wp.array2d(dtype=wp.uint8),
+                  mode: int, denom: A, write_view: int, view: wp.array(dtype=wp.uint8),
+                  hist: wp.array(dtype=wp.int32), histn: wp.array(dtype=wp.int32)):
+        """One byte the groups leave over (fewer than a group at the band's end), in scalar form."""
         v = frame[b]
         s = window_update(v, b, first, slot, full, prev, ring, acc)
         if write_maps != 0:
-            for m in range(maps.shape[0]):
+            for m in range(n_maps):
                 maps[m, b] = lut[m, int(v)]
         dv = display_value(s, mode, denom)
         if write_view != 0:
             view[b] = dv
-        return wp.vec2i(c * 256 + int(v), c * 256 + int(dv))
+        S.inc(hist, c * 256 + int(v))
+        S.inc(histn, c * 256 + int(dv))
 
     @wp.func
-    def green_flags(frame: wp.array(dtype=wp.uint8), p: int, C: int, g: int, lut: wp.array2d(dtype=wp.uint8),
-                    cnt: vec16i) -> vec16i:
-        """Add 1 for every map whose green value of pixel p is the strict maximum of its colour channels."""
-        out = cnt
-        if g >= 0:
-            base = p * C
-            for m in range(lut.shape[0]):
-                gv = lut[m, int(frame[base + g])]
-                win = wp.int32(1)  # a dynamic variable: mutated in the loop
-                for k in range(wp.min(C, 3)):
-                    if k != g and lut[m, int(frame[base + k])] >= gv:
-                        win = wp.int32(0)
-                out[m] = out[m] + win
-        return out
+    def word(frame: wp.array(dtype=wp.uint8), b: int, o: int, first: int, slot: int, full: int,
+             prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
+             lut: wp.array2d(dtype=wp.uint8), n_maps: int, write_maps: int, maps: wp.array2d(dtype=wp.uint8),
+             mode: int, denom: A, half: wp.uint32, magic: wp.uint64, write_view: int, view: wp.array(dtype=wp.uint8),
+             hist: wp.array(dtype=wp.int32), histn: wp.array(dtype=wp.int32)):
+        """Bytes b .. b + 7, byte o of a group (a constant after unrolling): Eq. 48's window, the view, the maps,
+        both histograms (byte o + i: channel (o + i) % C, replica of its pixel)."""
+        cw = S.ld8(frame, b)
+        vw = display_word(window_word(cw, b, first, slot, full, prev, ring, acc), mode, denom, half, magic)
+        if write_view != 0:
+            S.st8(view, b, vw)
+        if write_maps != 0:
+            for m in range(n_maps):
+                S.st8_row(maps, m, b, S.lookup8(lut, m, cw))
+        for i in range(8):
+            base = ((((o + i) // C) % R) * C + (o + i) % C) * 256
+            S.inc(hist, base + S.lane8(cw, i))
+            S.inc(histn, base + S.lane8(vw, i))
 
-    @wp.kernel(enable_backward=False, name=f"_pass_rows_{sfx}")
-    def _pass_rows(frame: wp.array(dtype=wp.uint8), npix: int, C: int, g: int, state: wp.array(dtype=wp.int32),
+    @wp.func
+    def green_pixel(frame: wp.array(dtype=wp.uint8), q: int, r: int, need_min: int, j1: wp.array(dtype=wp.int32),
+                    j2: wp.array(dtype=wp.int32)):
+        """Pixel at byte q into the joint histograms: (G, max(B, R)) always (entries with G <= max are never read),
+        (G, min(B, R)) when a table is non-increasing."""
+        gv = S.byte_at(frame, q + 1)
+        x = S.byte_at(frame, q)
+        y = S.byte_at(frame, q + 2)
+        o = r * wp.static(JOINT_BINS) + gv * 256
+        S.inc(j1, o + wp.max(x, y))
+        if need_min != 0:
+            S.inc(j2, o + wp.min(x, y))
+
+    @wp.func
+    def green_direct(frame: wp.array(dtype=wp.uint8), q: int, lut: wp.array2d(dtype=wp.uint8), n_maps: int,
+                     flags: wp.array(dtype=wp.int32)):
+        """A table that is neither non-decreasing nor non-increasing: test the pixel through it."""
+        for m in range(n_maps):
+            if _green_kind(_table_kinds(lut, m)) == 2:
+                gv = S.byte_at_row(lut, m, S.byte_at(frame, q + 1))
+                b = S.byte_at_row(lut, m, S.byte_at(frame, q))
+                r = S.byte_at_row(lut, m, S.byte_at(frame, q + 2))
+                if b < gv and r < gv:
+                    flags[m] = flags[m] + 1
+
+    @wp.kernel(enable_backward=False, name=f"_pass_band_{sfx}")
+    def _pass_band(frame: wp.array(dtype=wp.uint8), b0: int, b1: int, green_on: int, state: wp.array(dtype=wp.int32),
                    prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
-                   lut: wp.array2d(dtype=wp.uint8), maps: wp.array2d(dtype=wp.uint8), write_maps: int, mode: int,
-                   denom: A, write_view: int, view: wp.array(dtype=wp.uint8), hist32: wp.array(dtype=wp.int32),
-                   histn32: wp.array(dtype=wp.int32), green32: wp.array(dtype=wp.int32), row: int):
-        t = wp.tid()
+                   lut: wp.array2d(dtype=wp.uint8), n_maps: int, write_maps: int, maps: wp.array2d(dtype=wp.uint8),
+                   mode: int, denom: A, half: wp.uint32, magic: wp.uint64, write_view: int,
+                   view: wp.array(dtype=wp.uint8), hist: wp.array(dtype=wp.int32), histn: wp.array(dtype=wp.int32),
+                   j1: wp.array(dtype=wp.int32), j2: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32)):
+        """Bytes [b0, b1) of the frame (whole rows), one band: everything per byte, the green joint histograms per
+        pixel, into this band's own partial counters (zeroed here)."""
         first = int(state[0] == 0)
         slot = state[1]
         full = state[2]
-        cnt = vec16i()
-        p0 = t * row
-        for p in range(p0, wp.min(p0 + row, npix)):
-            for c in range(C):
-                bins = pixel(frame, p, C, first, slot, full, prev, ring, acc, lut, maps, write_maps, mode, denom,
-                             write_view, view, c)
-                # the CPU backend runs threads one after another: plain increments are exact
-                hist32[bins[0]] = hist32[bins[0]] + 1
-                histn32[bins[1]] = histn32[bins[1]] + 1
-            cnt = green_flags(frame, p, C, g, lut, cnt)
-        for m in range(lut.shape[0]):
-            green32[m] = green32[m] + cnt[m]
+        need_min = int(0)
+        neither = int(0)
+        if green_on != 0:
+            for m in range(n_maps):
+                kind = _green_kind(_table_kinds(lut, m))
+                if kind == 1:
+                    need_min = 1
+                if kind == 2:
+                    neither = 1
+        S.zero32(hist, hist.shape[0])
+        S.zero32(histn, histn.shape[0])
+        S.zero32(flags, flags.shape[0])
+        flags[NEED_MIN] = need_min
+        if green_on != 0:
+            S.zero32(j1, j1.shape[0])
+            if need_min != 0:
+                S.zero32(j2, j2.shape[0])
+        ng = (b1 - b0) // GROUP
+        for t in range(ng):
+            b = b0 + t * GROUP
+            for w in range(WORDS):
+                word(frame, b + 8 * w, 8 * w, first, slot, full, prev, ring, acc, lut, n_maps,
+                     write_maps, maps, mode, denom, half, magic, write_view, view, hist, histn)
+            if wp.static(C >= 3):
+                if green_on != 0:
+                    for p in range(PIX):
+                        green_pixel(frame, b + p * C, p % wp.static(JOINT_REPLICAS), need_min, j1, j2)
+        bt = b0 + ng * GROUP
+        for b in range(bt, b1):
+            byte_tail(frame, b, (b - b0) % C, first, slot, full, prev, ring, acc, lut, n_maps, write_maps, maps,
+                      mode, denom, write_view, view, hist, histn)
+        if wp.static(C >= 3):
+            if green_on != 0:
+                q = bt
+                while q < b1:
+                    green_pixel(frame, q, 0, need_min, j1, j2)
+                    q += C
+                if neither != 0:
+                    q = b0
+                    while q < b1:
+                        green_direct(frame, q, lut, n_maps, flags)
+                        q += C
 
-    return _pass_rows
+    return _pass_band
 
 
-KERNELS = {A: {"rows": _build(A)} for A in _SI}
+#: CPU band kernels by accumulator dtype and channel count
+BANDS = {(A, C): _build(A, C) for A in _SI for C in (1, 3, 4)}
 
 
 # -- CUDA: begin (tables, thresholds, kinds) and the word pass --------------------------------------------------

@@ -35,12 +35,18 @@ Measured on an H100 (graph replay, memset + kernel, defaults): 12 us at 720p, 15
 CPU design (``cpu_u8(C)``, ``cpu_int(dtype, C)``)
 -------------------------------------------------
 Warp's CPU backend runs a launch on one thread, thread after thread, and tile operations run with a
-single lane per block. The CPU kernels therefore take one thread per frame, which loops over the
-whole frame and increments the int64 output with plain read-modify-writes (no two threads run at
-once, so no atomics are needed and none are used). Unmasked uint8 frames are read as uint32 words in
+single lane per block. The CPU kernels therefore take one thread per frame, which loops over a range
+of the frame and increments the int64 output with plain read-modify-writes (no two threads of a
+launch run at once, so no atomics are needed and none are used). ``relvis_warp.histogram`` runs one
+launch per band of frames, or per band of each frame's pixels, side by side on the package's thread
+pool: each band counts into its own zeroed partial histogram, and the partials are summed afterwards
+(integers: the same counts for any thread count). Unmasked uint8 frames are read as uint32 words in
 groups that hold whole pixels (1 word for C = 1 and 4, 3 words = 4 pixels for C = 3), so each byte's
 channel is a compile-time constant; 256-bin uint8 histograms index the output directly, other bin
-layouts go through a ``C * 256`` lookup table of output indices (-1: not counted).
+layouts go through a ``C * 256`` lookup table of output indices (-1: not counted). The uint8 kernel
+reads and counts through row pointers hoisted out of its loops (no stride multiplication per byte)
+into ``CPU_REPLICAS`` copies of the counts, byte ``b`` of a group into copy ``b % CPU_REPLICAS``, so
+the long runs of equal values of real frames do not serialise on one counter.
 
 Building blocks for a fused per-frame kernel
 --------------------------------------------
@@ -271,58 +277,106 @@ def tiled(dtype, C: int, bins: int, R: int | None = None, prefetch: bool = PREFE
     return kernel_global
 
 
+#: replicas of a CPU histogram: byte ``b`` of a word group counts into replica ``b % CPU_REPLICAS``, so runs of equal
+#: values (smooth frames) spread their increments over independent counters instead of one chain through memory
+CPU_REPLICAS = 4
+
+
+@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
+def _row_u8(a: wp.array2d(dtype=wp.uint8), t: int) -> wp.uint64:
+    """Address of row t of a 2-D uint8 array (row stride 0: every row is row 0)."""
+    ...
+
+
+@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
+def _row_u32(a: wp.array2d(dtype=wp.uint32), t: int) -> wp.uint64:
+    ...
+
+
+@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
+def _row_i64(a: wp.array2d(dtype=wp.int64), t: int) -> wp.uint64:
+    ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint8*>(p)[i];")
+def _load_u8(p: wp.uint64, i: int) -> wp.uint8:
+    ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint32*>(p)[i];")
+def _load_u32(p: wp.uint64, i: int) -> wp.uint32:
+    ...
+
+
+@wp.func_native("reinterpret_cast<wp::int64*>(p)[i] += 1;")
+def _inc(p: wp.uint64, i: int):
+    """Count one at int64 ``i`` of the counts at ``p`` (CPU only: a plain read-modify-write)."""
+    ...
+
+
 def _build_cpu_u8(C: int):
     G = 3 if C == 3 else 1  # words per group of whole pixels
-    GB = 4 * G  # bytes per group
+    R = CPU_REPLICAS
 
     @wp.kernel(enable_backward=False, name=f"_hist_cpu_u8_c{C}")
-    def cpu_u8(img: wp.array2d(dtype=wp.uint8), words: wp.array2d(dtype=wp.uint32), ngroups: int,
-               mask: wp.array2d(dtype=wp.uint8), has_mask: int, lut: wp.array(dtype=wp.int32), direct: int,
-               out: wp.array2d(dtype=wp.int64)):
-        # one thread per frame: Warp's CPU backend runs threads one after another, so the plain
-        # read-modify-write increments below never race
+    def cpu_u8(img: wp.array2d(dtype=wp.uint8), words: wp.array2d(dtype=wp.uint32), g0: int, g1: int, p0: int,
+               p1: int, mask: wp.array2d(dtype=wp.uint8), has_mask: int, lut: wp.array(dtype=wp.int32), direct: int,
+               nb: int, out: wp.array2d(dtype=wp.int64)):
+        # one thread per frame: groups [g0, g1) of G words (unmasked frames), then pixels [p0, p1) one at a time,
+        # counted into CPU_REPLICAS replicas of the nb counts (out row t: (R, nb), zeroed; summed by the caller).
+        # A band of a frame gets its own out, and Warp's CPU backend runs a launch's threads one after another, so
+        # the plain read-modify-writes never race. Rows are read and counted through raw pointers hoisted out of
+        # the loops: an indexed access costs a stride multiplication per byte
         t = wp.tid()
-        n = img.shape[1]
-        start = 0
-        if has_mask == 0 and ngroups > 0:
-            if direct != 0:
-                for g in range(ngroups):
-                    for k in range(wp.static(G)):
-                        x = words[t, g * wp.static(G) + k]
-                        for j in range(4):
-                            v = int((x >> wp.uint32(8 * j)) & wp.uint32(0xFF))
-                            i = ((4 * k + j) % wp.static(C)) * 256 + v
-                            out[t, i] = out[t, i] + wp.int64(1)
-            else:
-                for g in range(ngroups):
-                    for k in range(wp.static(G)):
-                        x = words[t, g * wp.static(G) + k]
-                        for j in range(4):
-                            v = int((x >> wp.uint32(8 * j)) & wp.uint32(0xFF))
-                            i = lut[((4 * k + j) % wp.static(C)) * 256 + v]
-                            if i >= 0:
-                                out[t, i] = out[t, i] + wp.int64(1)
-            start = ngroups * wp.static(GB)
-        for p in range(start // wp.static(C), n // wp.static(C)):
+        pw = _row_u32(words, t)
+        po = _row_i64(out, t)
+        g = g0
+        if direct != 0:
+            while g < g1:
+                for k in range(wp.static(G)):
+                    x = _load_u32(pw, g * wp.static(G) + k)
+                    for j in range(4):
+                        v = int((x >> wp.uint32(8 * j)) & wp.uint32(0xFF))
+                        b = 4 * k + j  # the byte of the group: its channel and replica are constants
+                        _inc(po, (b % wp.static(R)) * nb + (b % wp.static(C)) * 256 + v)
+                g += 1
+        else:
+            while g < g1:
+                for k in range(wp.static(G)):
+                    x = _load_u32(pw, g * wp.static(G) + k)
+                    for j in range(4):
+                        v = int((x >> wp.uint32(8 * j)) & wp.uint32(0xFF))
+                        b = 4 * k + j
+                        i = lut[(b % wp.static(C)) * 256 + v]
+                        if i >= 0:
+                            _inc(po, (b % wp.static(R)) * nb + i)
+                g += 1
+        pi = _row_u8(img, t)
+        pm = _row_u8(mask, t)
+        p = p0
+        while p < p1:
+            keep = True
             if has_mask != 0:
-                if mask[t, p] == wp.uint8(0):
-                    continue
-            for c in range(wp.static(C)):
-                i = lut[c * 256 + int(img[t, p * wp.static(C) + c])]
-                if i >= 0:
-                    out[t, i] = out[t, i] + wp.int64(1)
+                if _load_u8(pm, p) == wp.uint8(0):
+                    keep = False
+            if keep:
+                r = (p % wp.static(R)) * nb
+                for c in range(wp.static(C)):
+                    i = lut[c * 256 + int(_load_u8(pi, p * wp.static(C) + c))]
+                    if i >= 0:
+                        _inc(po, r + i)
+            p += 1
 
     return cpu_u8
 
 
 def _build_cpu_int(dtype, C: int):
     @wp.kernel(enable_backward=False, name=f"_hist_cpu_{dtype.__name__}_c{C}")
-    def cpu_int(img: wp.array2d(dtype=dtype), mask: wp.array2d(dtype=wp.uint8), has_mask: int, lo: wp.int64,
-                span: wp.int64, bins: int, mode: int, shift: int, out: wp.array2d(dtype=wp.int64)):
-        # one thread per frame, plain increments (CPU threads run one after another)
+    def cpu_int(img: wp.array2d(dtype=dtype), p0: int, p1: int, mask: wp.array2d(dtype=wp.uint8), has_mask: int,
+                lo: wp.int64, span: wp.int64, bins: int, mode: int, shift: int, out: wp.array2d(dtype=wp.int64)):
+        # one thread per frame, pixels [p0, p1), plain increments (as cpu_u8)
         t = wp.tid()
-        n = img.shape[1]
-        for p in range(n // wp.static(C)):
+        for p in range(p0, p1):
             if has_mask != 0:
                 if mask[t, p] == wp.uint8(0):
                     continue

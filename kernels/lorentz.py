@@ -216,6 +216,122 @@ def _build(T):
             for l in range(l0, l1):
                 out[i, j, k, l] = L[i, j, k, l] @ x[i, j, k, l] + a[i, j, k, l]
 
+    # -- CPU row kernels: Warp's CPU backend runs a launch on one thread, and relvis_warp._arrays.launch_bands runs
+    # bands of rows side by side. A row of contiguous four-vectors with one transform is read through a raw pointer
+    # hoisted out of the loop, as flat scalars: an array access ``x[i, j, k, l]`` costs a stride multiplication and
+    # a negative-index fix-up per index per element, and the loop over Warp's range iterator is not one LLVM
+    # vectorises. The arithmetic is ``m @ x`` (+ t) written out in the order Warp's mat-vec product uses,
+    # ((m[r,0] x0 + m[r,1] x1) + m[r,2] x2) + m[r,3] x3, each product and sum its own statement (nothing to fuse
+    # into an FMA), so the values are the matrix path's bit for bit. Separate modules ("unique"): CUDA never
+    # builds them.
+
+    @wp.func_native("""
+    return (wp::uint64)((const char*)a.data + (wp::int64)i * a.strides[0] + (wp::int64)j * a.strides[1]
+                        + (wp::int64)k * a.strides[2]);
+    """)
+    def row_addr(a: wp.array4d(dtype=v4), i: int, j: int, k: int) -> wp.uint64:
+        """Address of element (i, j, k, 0) of a 4-D array of four-vectors."""
+        ...
+
+    @wp.func_native(f"return reinterpret_cast<const wp::{sfx}*>(p)[e];")
+    def load_at(p: wp.uint64, e: wp.int64) -> T:
+        """Scalar ``e`` of the contiguous scalars at address ``p``."""
+        ...
+
+    @wp.func_native(f"reinterpret_cast<wp::{sfx}*>(p)[e] = v;")
+    def store_at(p: wp.uint64, e: wp.int64, v: T):
+        """Write scalar ``e`` of the contiguous scalars at address ``p``."""
+        ...
+
+    def make_transform_flat(translate: bool):
+        @wp.func
+        def transform_flat(px: wp.uint64, po: wp.uint64, n: wp.int64, m: m44, t: v4):
+            """``out = m @ x + t`` (``m @ x`` without ``translate``: no ``+ 0`` to turn -0 into +0) for n contiguous
+            four-vectors at px (in) and po (out; may be px: each vector's four loads come before its stores)."""
+            m00 = m[0, 0]
+            m01 = m[0, 1]
+            m02 = m[0, 2]
+            m03 = m[0, 3]
+            m10 = m[1, 0]
+            m11 = m[1, 1]
+            m12 = m[1, 2]
+            m13 = m[1, 3]
+            m20 = m[2, 0]
+            m21 = m[2, 1]
+            m22 = m[2, 2]
+            m23 = m[2, 3]
+            m30 = m[3, 0]
+            m31 = m[3, 1]
+            m32 = m[3, 2]
+            m33 = m[3, 3]
+            e = wp.int64(0)
+            ne = n * wp.int64(4)
+            # a while loop with one exit: the form LLVM's loop vectoriser takes (it adds the run-time alias check)
+            while e < ne:
+                a = load_at(px, e)
+                b = load_at(px, e + wp.int64(1))
+                c = load_at(px, e + wp.int64(2))
+                d = load_at(px, e + wp.int64(3))
+                r0 = m00 * a + m01 * b + m02 * c + m03 * d
+                r1 = m10 * a + m11 * b + m12 * c + m13 * d
+                r2 = m20 * a + m21 * b + m22 * c + m23 * d
+                r3 = m30 * a + m31 * b + m32 * c + m33 * d
+                if wp.static(translate):
+                    r0 = r0 + t[0]
+                    r1 = r1 + t[1]
+                    r2 = r2 + t[2]
+                    r3 = r3 + t[3]
+                store_at(po, e, r0)
+                store_at(po, e + wp.int64(1), r1)
+                store_at(po, e + wp.int64(2), r2)
+                store_at(po, e + wp.int64(3), r3)
+                e += wp.int64(4)
+
+        return transform_flat
+
+    affine_flat = make_transform_flat(True)
+    linear_flat = make_transform_flat(False)
+    zero4 = v4(zero, zero, zero, zero)
+
+    @wp.kernel(enable_backward=False, module="unique", name=f"_boost_cpu_{sfx}")
+    def _boost_cpu(x: wp.array4d(dtype=v4), beta: wp.array4d(dtype=v3), sign: T, beta_row_const: int,
+                   flat: int, out: wp.array4d(dtype=v4), chunk: int):
+        # _boost on the CPU: one thread a row (chunk = the row); flat != 0: x's and out's rows are contiguous
+        i, j, k, c = wp.tid()
+        l0 = c * chunk
+        l1 = wp.min(l0 + chunk, out.shape[3])
+        if beta_row_const != 0 and l1 - l0 > 1:
+            m = boost_mat(sign * beta[i, j, k, l0])
+            if flat != 0:
+                s = wp.uint64(l0) * wp.uint64(wp.static(4 * wp.types.type_size_in_bytes(T)))
+                linear_flat(row_addr(x, i, j, k) + s, row_addr(out, i, j, k) + s, wp.int64(l1 - l0), m, zero4)
+            else:
+                for l in range(l0, l1):
+                    out[i, j, k, l] = m @ x[i, j, k, l]
+        else:
+            for l in range(l0, l1):
+                out[i, j, k, l] = boost_vec(x[i, j, k, l], sign * beta[i, j, k, l])
+
+    @wp.kernel(enable_backward=False, module="unique", name=f"_affine4_cpu_{sfx}")
+    def _affine4_cpu(x: wp.array4d(dtype=v4), L: wp.array4d(dtype=m44), a: wp.array4d(dtype=v4),
+                     row_const: int, flat: int, out: wp.array4d(dtype=v4), chunk: int):
+        # _affine4 on the CPU (see _boost_cpu)
+        i, j, k, c = wp.tid()
+        l0 = c * chunk
+        l1 = wp.min(l0 + chunk, out.shape[3])
+        if row_const != 0 and l1 - l0 > 1:
+            m = L[i, j, k, l0]
+            t = a[i, j, k, l0]
+            if flat != 0:
+                s = wp.uint64(l0) * wp.uint64(wp.static(4 * wp.types.type_size_in_bytes(T)))
+                affine_flat(row_addr(x, i, j, k) + s, row_addr(out, i, j, k) + s, wp.int64(l1 - l0), m, t)
+            else:
+                for l in range(l0, l1):
+                    out[i, j, k, l] = m @ x[i, j, k, l] + t
+        else:
+            for l in range(l0, l1):
+                out[i, j, k, l] = L[i, j, k, l] @ x[i, j, k, l] + a[i, j, k, l]
+
     @wp.kernel(enable_backward=False, name=f"_boost_velocity_{sfx}")
     def _boost_velocity(L: wp.array4d(dtype=m44), out: wp.array4d(dtype=v3)):
         i, j, k, l = wp.tid()
@@ -263,8 +379,9 @@ def _build(T):
     return SimpleNamespace(
         lorentz_factor=_lorentz_factor, rapidity=_rapidity, boost_matrix=_boost_matrix,
         axis_boost_matrix=_axis_boost_matrix, boost=_boost, boost_strided=_boost_strided, strided_blocks=blocks,
-        matmul44=_matmul44,
-        lorentz_inverse=_lorentz_inverse, affine4=_affine4, boost_velocity=_boost_velocity, wigner=_wigner,
+        boost_cpu=_boost_cpu, matmul44=_matmul44,
+        lorentz_inverse=_lorentz_inverse, affine4=_affine4, affine4_cpu=_affine4_cpu, boost_velocity=_boost_velocity,
+        wigner=_wigner,
         check_beta=_check_beta, check_speed=_check_speed, valid_beta=_valid_beta, valid_speed=_valid_speed,
         # helpers for other kernel modules
         boost_vec=boost_vec, boost_vec_pre=boost_vec_pre, boost_mat=boost_mat, gamma_of_speed=gamma_of_speed,

@@ -17,7 +17,8 @@ the kernel evaluates the surface at the point scaled to max-norm 1, so no power 
 overflows or underflows. Everything is computed in float64, whatever the output type; the output is
 ``float32(m)`` or ``uint8 = floor(255 float32(m) + 1/2)``, optionally inverted (1 - m) and thresholded first.
 
-Row kernels: thread (r, cc) handles columns [cc chunk, (cc + 1) chunk) of row r (a whole row on the CPU).
+Row kernels: thread (r, cc) handles columns [cc chunk, (cc + 1) chunk) of row r (a whole row on the CPU, where
+``relvis_warp.mask`` launches bands of rows side by side: the mask kernel's rows start at ``row0``).
 """
 
 
@@ -101,8 +102,9 @@ def _build(T):
         @wp.kernel(enable_backward=False, name=f"_mask_{OT.__name__}_{sfx}")
         def _mask(center: wp.array4d(dtype=v2), isx: wp.float64, isy: wp.float64, form: int, quantity: int,
                   inv_degree: wp.float64, zeta: wp.float64, z: wp.float64, e: wp.vec4d, g_ref: wp.float64,
-                  invert: int, threshold: wp.float64, out: wp.array2d(dtype=OT), chunk: int):
-            r, cc = wp.tid()
+                  invert: int, threshold: wp.float64, row0: int, out: wp.array2d(dtype=OT), chunk: int):
+            rr, cc = wp.tid()
+            r = rr + row0  # the image row: a CPU band launches rows [row0, row0 + its rows)
             ctr = center[0, 0, 0, 0]
             u = wp.float64(ctr[0])
             v = wp.float64(ctr[1])

@@ -11,6 +11,8 @@ histogram is the image's histogram pushed through that table (no pixel pass).
 
 import warp as wp
 
+from . import swar as S
+
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
 
@@ -89,15 +91,23 @@ def _lut(lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8)):
 
 @wp.kernel(enable_backward=False)
 def _gather_maps(image: wp.array(dtype=wp.uint8), lut: wp.array2d(dtype=wp.uint8), out: wp.array2d(dtype=wp.uint8),
-                 n: int, chunk: int):
-    """out[m, b] = lut[m, image[b]] for every map m: each input byte is read once."""
+                 start: int, n: int, chunk: int):
+    """out[m, b] = lut[m, image[b]] for every map m: each input byte is read once, eight bytes a step."""
     t = wp.tid()
-    b0 = t * chunk
+    b0 = start + t * chunk
+    b1 = wp.min(b0 + chunk, n)
     nm = lut.shape[0]
-    for b in range(b0, wp.min(b0 + chunk, n)):
+    b = b0
+    while b + 8 <= b1:
+        w = S.ld8(image, b)
+        for m in range(nm):
+            S.st8_row(out, m, b, S.lookup8(lut, m, w))
+        b += 8
+    while b < b1:
         v = int(image[b])
         for m in range(nm):
             out[m, b] = lut[m, v]
+        b += 1
 
 
 # -- uint8 data as uint32 words, and byte-lane arithmetic (the CUDA kernels; each has a portable CPU form) -----
@@ -278,10 +288,11 @@ def is_green_max(px: wp.array(dtype=wp.uint8), base: int, g: int, C: int) -> int
 
 @wp.kernel(enable_backward=False)
 def _green_count(images: wp.array(dtype=wp.uint8), npix: int, C: int, g: int, counts: wp.array(dtype=wp.int64),
-                 pix_chunk: int):
-    """Per image (dim 0) count pixels whose green channel is the strict maximum; rows of pixels per thread."""
+                 p_start: int, pix_chunk: int):
+    """Per image (dim 0) count pixels whose green channel is the strict maximum; rows of pixels per thread, from
+    pixel ``p_start`` (a CPU band adds into its own ``counts``)."""
     m, t = wp.tid()
-    p0 = t * pix_chunk
+    p0 = p_start + t * pix_chunk
     s = wp.int64(0)
     base0 = m * npix * C
     for p in range(p0, wp.min(p0 + pix_chunk, npix)):

@@ -4,7 +4,7 @@ N_0 = 0 and N_i = |max(I_{i-1}, I_i) - min(I_{i-1}, I_i)| + N_{i-1} per pixel an
 max(a, b) - min(a, b) = |a - b|. "N_K" is K frames superimposed, K - 1 differences (CONVENTIONS.md).
 
 Frames are flat byte arrays (H * W * C contiguous bytes; the layout does not matter to an elementwise
-sum). Every kernel here is a *row kernel*: thread ``t`` handles bytes ``[t * chunk, (t+1) * chunk)``,
+sum). Every kernel here is a *row kernel*: thread ``t`` handles bytes ``start + [t * chunk, (t+1) * chunk)``,
 so the CPU backend (one thread per launch) gets a row per thread and CUDA one byte per thread.
 
 The sliding window keeps the k - 1 newest differences in a ring (uint8: a difference of two bytes fits)
@@ -14,6 +14,8 @@ on the device (``state``), so an update is a fixed sequence of launches that a C
 
 import warp as wp
 
+from . import swar as S
+
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
 
@@ -21,6 +23,26 @@ ACC_TYPES = (wp.uint16, wp.uint32)
 
 # state[0]: frames seen so far; state[1]: this frame's ring slot; state[2]: 1 if the window is full
 STATE_SIZE = 3
+
+
+vec4ul = wp.types.vector(4, wp.uint64)
+
+
+@wp.func
+def mean16(s: wp.uint32, half: wp.uint32, magic: wp.uint64) -> wp.uint32:
+    """The "mean" view byte of a uint16 N: (s + d/2) // d as a multiply by ceil(2^32 / d) (exact: n d < 2^32 for
+    n < 2^17, d <= 257), truncated to 8 bits as ``display_value``'s uint8 conversion."""
+    return wp.uint32((wp.uint64(s + half) * magic) >> wp.uint64(32)) & wp.uint32(0xFF)
+
+
+@wp.func
+def mean32(s: wp.uint32, half: wp.uint32, denom: wp.uint32) -> wp.uint32:
+    return wp.uint32((wp.uint64(s) + wp.uint64(half)) / wp.uint64(denom)) & wp.uint32(0xFF)
+
+
+def magic16(denom: int) -> int:
+    """ceil(2^32 / denom): :func:`mean16`'s multiplier."""
+    return -(-(1 << 32) // int(denom))
 
 
 @wp.func
@@ -33,10 +55,10 @@ def _build(A):
     sfx = A.__name__
 
     @wp.kernel(enable_backward=False, name=f"_stack_sum_{sfx}")
-    def _stack_sum(frames: wp.array2d(dtype=wp.uint8), k: int, out: wp.array(dtype=A), n: int, chunk: int):
+    def _stack_sum(frames: wp.array2d(dtype=wp.uint8), k: int, out: wp.array(dtype=A), start: int, n: int, chunk: int):
         """N_k of the first k frames of a (T, n) stack."""
         t = wp.tid()
-        b0 = t * chunk
+        b0 = start + t * chunk
         for b in range(b0, wp.min(b0 + chunk, n)):
             s = A(0)
             prev = frames[0, b]
@@ -47,10 +69,10 @@ def _build(A):
             out[b] = s
 
     @wp.kernel(enable_backward=False, name=f"_stack_cumsum_{sfx}")
-    def _stack_cumsum(frames: wp.array2d(dtype=wp.uint8), out: wp.array2d(dtype=A), n: int, chunk: int):
+    def _stack_cumsum(frames: wp.array2d(dtype=wp.uint8), out: wp.array2d(dtype=A), start: int, n: int, chunk: int):
         """Every N_1 .. N_T of a (T, n) stack: out[i] = N_{i+1}, N_1 = 0."""
         t = wp.tid()
-        b0 = t * chunk
+        b0 = start + t * chunk
         nt = frames.shape[0]
         for b in range(b0, wp.min(b0 + chunk, n)):
             s = A(0)
@@ -81,17 +103,102 @@ def _build(A):
             acc[b] = s
         return s
 
+    U16 = A == wp.uint16
+
+    @wp.func
+    def window_word(cw: wp.uint64, b: int, first: int, slot: int, full: int, prev: wp.array(dtype=wp.uint8),
+                    ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A)) -> vec4ul:
+        """:func:`window_update` of bytes b .. b + 7 (frame word ``cw``) with byte lanes (kernels/swar.py);
+        returns N's new lanes: four uint16 in words 0-1 (A = uint16) or two uint32 in words 0-3 (A = uint32)."""
+        old = wp.uint64(0)
+        d = wp.uint64(0)
+        # mode: 0 N unchanged (k = 1), 1 N = 0 (the first frame), 2 N = d (k = 2: the one difference in the window
+        # is all of N, so nothing is read back), 3 N = N - old + d
+        mode = int(0)
+        if first != 0:
+            S.st8(prev, b, cw)
+            mode = 1
+        else:
+            d = S.absdiff8(S.ld8(prev, b), cw)
+            S.st8(prev, b, cw)
+            if ring.shape[0] > 0:
+                mode = 3
+                if ring.shape[0] == 1:
+                    mode = 2
+                elif full != 0:
+                    old = S.ld8_row(ring, slot, b)
+                S.st8_row(ring, slot, b, d)
+        # acc - old + d never leaves a lane (old is part of acc, N_k fits A): word arithmetic is exact per lane
+        n = vec4ul()
+        if wp.static(U16):
+            lo = wp.uint64(0)
+            hi = wp.uint64(0)
+            if mode == 2:
+                lo = S.widen16(d)
+                hi = S.widen16(d >> wp.uint64(32))
+            elif mode != 1:
+                lo = S.ld16(acc, b)
+                hi = S.ld16(acc, b + 4)
+                if mode == 3:
+                    lo = lo - S.widen16(old) + S.widen16(d)
+                    hi = hi - S.widen16(old >> wp.uint64(32)) + S.widen16(d >> wp.uint64(32))
+            if mode != 0:
+                S.st16(acc, b, lo)
+                S.st16(acc, b + 4, hi)
+            n[0] = lo
+            n[1] = hi
+        else:
+            for q in range(4):
+                sh = wp.uint64(16 * q)
+                x = wp.uint64(0)
+                if mode == 2:
+                    x = S.widen32(d >> sh)
+                elif mode != 1:
+                    x = S.ld32(acc, b + 2 * q)
+                    if mode == 3:
+                        x = x - S.widen32(old >> sh) + S.widen32(d >> sh)
+                if mode != 0:
+                    S.st32(acc, b + 2 * q, x)
+                n[q] = x
+        return n
+
+    @wp.func
+    def display_word(n: vec4ul, mode: int, denom: A, half: wp.uint32, magic: wp.uint64) -> wp.uint64:
+        """:func:`display_value` of the eight lanes of :func:`window_word`'s result, as one word of bytes."""
+        vw = wp.uint64(0)
+        if wp.static(U16):
+            if mode == 0:
+                return S.narrow16(S.sat16(n[0])) | (S.narrow16(S.sat16(n[1])) << wp.uint64(32))
+            for i in range(4):
+                vw = vw | (wp.uint64(mean16(S.lane16(n[0], i), half, magic)) << wp.uint64(8 * i))
+                vw = vw | (wp.uint64(mean16(S.lane16(n[1], i), half, magic)) << wp.uint64(8 * i + 32))
+        else:
+            for q in range(4):
+                if mode == 0:
+                    vw = vw | (S.narrow32(S.sat32(n[q])) << wp.uint64(16 * q))
+                else:
+                    for i in range(2):
+                        vw = vw | (wp.uint64(mean32(S.lane32(n[q], i), half, wp.uint32(denom)))
+                                   << wp.uint64(16 * q + 8 * i))
+        return vw
+
     @wp.kernel(enable_backward=False, name=f"_window_step_{sfx}")
     def _window_step(frame: wp.array(dtype=wp.uint8), state: wp.array(dtype=wp.int32),
                      prev: wp.array(dtype=wp.uint8), ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A),
-                     n: int, chunk: int):
+                     start: int, n: int, chunk: int):
         t = wp.tid()
-        b0 = t * chunk
+        b0 = start + t * chunk
+        b1 = wp.min(b0 + chunk, n)
         first = int(state[0] == 0)
         slot = state[1]
         full = state[2]
-        for b in range(b0, wp.min(b0 + chunk, n)):
+        b = b0
+        while b + 8 <= b1:
+            window_word(S.ld8(frame, b), b, first, slot, full, prev, ring, acc)
+            b += 8
+        while b < b1:
             window_update(frame[b], b, first, slot, full, prev, ring, acc)
+            b += 1
 
     @wp.func
     def display_value(s: A, mode: int, denom: A) -> wp.uint8:
@@ -103,21 +210,35 @@ def _build(A):
         return wp.uint8((wp.uint64(s) + wp.uint64(denom / A(2))) / wp.uint64(denom))
 
     @wp.kernel(enable_backward=False, name=f"_display_{sfx}")
-    def _display(acc: wp.array(dtype=A), mode: int, denom: A, out: wp.array(dtype=wp.uint8), n: int, chunk: int):
+    def _display(acc: wp.array(dtype=A), mode: int, denom: A, half: wp.uint32, magic: wp.uint64,
+                 out: wp.array(dtype=wp.uint8), start: int, n: int, chunk: int):
         """uint8 view of N_k: mode 0 saturates at 255, mode 1 divides by the number of differences (rounded)."""
         t = wp.tid()
-        b0 = t * chunk
-        for b in range(b0, wp.min(b0 + chunk, n)):
+        b0 = start + t * chunk
+        b1 = wp.min(b0 + chunk, n)
+        b = b0
+        while b + 8 <= b1:
+            w = vec4ul()
+            if wp.static(U16):
+                w[0] = S.ld16(acc, b)
+                w[1] = S.ld16(acc, b + 4)
+            else:
+                for q in range(4):
+                    w[q] = S.ld32(acc, b + 2 * q)
+            S.st8(out, b, display_word(w, mode, denom, half, magic))
+            b += 8
+        while b < b1:
             out[b] = display_value(acc[b], mode, denom)
+            b += 1
 
-    return _stack_sum, _stack_cumsum, _window_step, _display, window_update, display_value
+    return _stack_sum, _stack_cumsum, _window_step, _display, window_update, display_value, window_word, display_word
 
 
 KERNELS = {}
 for _A in ACC_TYPES:
-    _s, _c, _w, _d, _wu, _dv = _build(_A)
+    _s, _c, _w, _d, _wu, _dv, _ww, _dw = _build(_A)
     KERNELS[_A] = dict(stack_sum=_s, stack_cumsum=_c, window_step=_w, display=_d, window_update=_wu,
-                       display_value=_dv)
+                       display_value=_dv, window_word=_ww, display_word=_dw)
 
 
 @wp.kernel(enable_backward=False)

@@ -9,6 +9,7 @@ first; see ``relvis_warp._arrays`` for the rule and the ways to keep Warp's outp
 
 # first: importing _arrays sets Warp's log level before any other module can start Warp
 from ._arrays import default_device, to_numpy  # isort: skip
+from ._threads import cpu_threads, set_cpu_threads
 from .camera import intrinsics, intrinsics_from_pixels, project_points, projection, projection4d, sensor_projection
 from .fast import FastDetector, default_capacity, fast
 from .frames import (
@@ -71,7 +72,7 @@ from .schlingel import (
 __version__ = "0.1.0"
 
 __all__ = [
-    "default_device", "to_numpy",
+    "default_device", "to_numpy", "cpu_threads", "set_cpu_threads",
     "lorentz_factor", "rapidity", "boost_matrix", "boost", "compose", "inverse", "boost_velocity",
     "wigner_rotation", "transform", "poincare",
     "plane_rotation", "rotation4d", "rotate4d", "temporal_angles", "rotation4d_factored", "rotation4d_small_angle",

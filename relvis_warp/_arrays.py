@@ -50,11 +50,13 @@ import tempfile
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
 import warp as wp
 
+from . import _threads
 from .errors import NotDifferentiableError
 
 FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
@@ -527,13 +529,25 @@ def _to_jax(dev: wp.array):
 
 
 def row_launch(kernel, n: int, row: int, inputs, device) -> None:
-    """Launch a flat row kernel over ``n`` elements: rows of ``row`` elements per thread on the CPU, one per thread
-    on CUDA. The kernel's last two arguments are ``n`` and ``chunk``."""
+    """Launch a flat row kernel over ``n`` elements, whose last three arguments are ``start``, ``n`` and ``chunk``:
+    thread t covers elements ``[start + t * chunk, min(start + (t + 1) * chunk, n))``.
+
+    CPU: rows of ``row`` elements a thread, the rows split into :func:`relvis_warp._threads.bands` launched side by
+    side on the package's thread pool (every band writes its own elements: the result does not depend on the
+    thread count). CUDA: one element a thread, one launch."""
     if n == 0:
         return
     dev = get_device(device)
-    chunk = max(1, row) if dev.is_cpu else 1
-    wp.launch(kernel, dim=(n + chunk - 1) // chunk, inputs=[*inputs, n, chunk], device=dev)
+    if not dev.is_cpu:
+        wp.launch(kernel, dim=n, inputs=[*inputs, 0, n, 1], device=dev)
+        return
+    chunk = max(1, row)
+    rows = (n + chunk - 1) // chunk
+    parts = _threads.bands(rows)
+    if len(parts) > 1:
+        _threads.ensure_loaded(kernel, dev)
+    _threads.run([partial(wp.launch, kernel, dim=r1 - r0, inputs=[*inputs, r0 * chunk, n, chunk], device=dev)
+                  for r0, r1 in parts])
 
 
 class Output:
@@ -738,10 +752,17 @@ class Call:
         out_obj.view = view
         return out_obj
 
-    def launch(self, kernel, inputs: Sequence, dim=None):
-        """Launch an element kernel (one thread per batch element; skipped for an empty batch)."""
+    def launch(self, kernel, inputs: Sequence, dim=None, *, bands: bool = False):
+        """Launch an element kernel (one thread per batch element; skipped for an empty batch).
+
+        ``bands=True`` (for a kernel that indexes its batch arrays by ``wp.tid()`` only, never by a flat index built
+        from their shapes): on the CPU the batch is split into bands launched side by side (:func:`launch_bands`).
+        """
         dim = self.dim if dim is None else dim
         if int(np.prod(dim)) == 0:
+            return
+        if bands and self.device.is_cpu and tuple(dim) == tuple(self.dim):
+            launch_bands(kernel, dim, inputs, self.device, rows=False)
             return
         wp.launch(kernel, dim=dim, inputs=list(inputs), device=self.device)
 
@@ -749,23 +770,84 @@ class Call:
         """Launch a row kernel, whose last argument is ``chunk`` and whose threads loop over ``chunk`` elements.
 
         Warp's CPU backend runs a launch on one thread with a per-thread call overhead, so there each
-        thread takes a whole row of the innermost (merged) dimension; on CUDA each thread takes ``gpu_chunk``
-        consecutive elements (1 unless a kernel amortises per-thread set-up over a few).
+        thread takes a whole row of the innermost (merged) dimension, and the rows (or, for few long rows, pieces
+        of them) are split into bands launched side by side on the package's thread pool (:func:`launch_bands`:
+        the same values for any thread count). On CUDA each thread takes ``gpu_chunk`` consecutive elements (1
+        unless a kernel amortises per-thread set-up over a few), in one launch.
         """
         d = self.dim
         if int(np.prod(d)) == 0:
             return
         if self.device.is_cpu:
-            dim, chunk = (d[0], d[1], d[2], 1), d[3]
-        else:
-            chunk = max(1, int(gpu_chunk))
-            dim = (d[0], d[1], d[2], (d[3] + chunk - 1) // chunk)
+            # bands side by side on the package's thread pool (launch_bands): one launch per band
+            launch_bands(kernel, d, inputs, self.device, rows=True)
+            return
+        chunk = max(1, int(gpu_chunk))
+        dim = (d[0], d[1], d[2], (d[3] + chunk - 1) // chunk)
         wp.launch(kernel, dim=dim, inputs=[*inputs, chunk], device=self.device)
 
     def broadcast_in_rows(self, name: str) -> bool:
         """True when argument ``name`` is constant along the innermost launch dimension (stride 0 there)."""
         v = self.view(name)
         return v.strides[3] == 0 or v.shape[3] == 1
+
+
+#: fewest batch elements a CPU band gets (:func:`launch_bands`): a band launch costs tens of microseconds in Python
+BAND_MIN_ELEMENTS = 1 << 14
+
+
+def _band_view(a: wp.array, axis: int, start: int, stop: int) -> wp.array:
+    """Elements ``[start, stop)`` along ``axis`` of the 4-D view ``a`` (a stride-0 axis keeps its pointer)."""
+    shape = list(a.shape)
+    shape[axis] = stop - start
+    v = wp.array(ptr=a.ptr + start * a.strides[axis], dtype=a.dtype, shape=tuple(shape), strides=a.strides,
+                 device=a.device, copy=False)
+    v._ref = a
+    return v
+
+
+def launch_bands(kernel, dim, inputs: Sequence, device, *, rows: bool) -> None:
+    """Launch a 4-D batch kernel on the CPU as bands run side by side on the package's thread pool.
+
+    ``dim`` is the batch ``(d0, d1, d2, d3)``. Every ``wp.array`` input of shape ``dim`` (the :meth:`Call.view`
+    views and outputs, broadcast axes at stride 0) is cut along one axis, the same for all; other inputs pass as
+    they are. So the kernel must index those arrays by ``wp.tid()`` (and its row) only, never by a flat index
+    built from their shapes. ``rows=False``: an element kernel, one thread per element. ``rows=True``: a row
+    kernel (:meth:`Call.launch_rows`), launched over ``(d0, d1, d2, 1)`` with ``chunk``, the band's row length,
+    appended to ``inputs``; a row then never has fewer than 2 elements unless ``d3`` has (row kernels may take a
+    per-row path, such as forming one matrix, only for longer rows: a band must not change which path runs).
+
+    The cut is along the largest outer axis when it splits evenly enough (at least 4 items a band), else along
+    ``d3``; bands have at least :data:`BAND_MIN_ELEMENTS` elements, at most
+    :func:`relvis_warp._threads.cpu_threads` of them. Every element is written by exactly the same arithmetic as
+    in one launch, so results do not depend on the thread count, bit for bit.
+    """
+    d = tuple(int(v) for v in dim)
+    total = int(np.prod(d))
+    if total == 0:
+        return
+    parts = min(_threads.cpu_threads(), max(1, total // max(1, BAND_MIN_ELEMENTS)))
+    outer = max(range(3), key=lambda i: d[i])
+    if parts > 1 and d[outer] < 4 * parts and d[3] >= 2 * parts:
+        axis, cuts = 3, _threads.bands(d[3], parts, min_size=2 if rows else 1)
+    else:
+        axis, cuts = outer, _threads.bands(d[outer], parts)
+
+    def band_args(s: int, e: int) -> tuple[tuple[int, ...], list]:
+        if len(cuts) == 1:
+            bd, args = d, list(inputs)
+        else:
+            bd = d[:axis] + (e - s,) + d[axis + 1:]
+            args = [_band_view(a, axis, s, e) if isinstance(a, wp.array) and a.ndim == 4 and tuple(a.shape) == d
+                    else a for a in inputs]
+        if rows:
+            return (bd[0], bd[1], bd[2], 1), [*args, bd[3]]
+        return bd, args
+
+    launches = [band_args(s, e) for s, e in cuts]
+    if len(launches) > 1:
+        _threads.ensure_loaded(kernel, device)  # a module is loaded on this thread, never by several bands at once
+    _threads.run([partial(wp.launch, kernel, dim=bd, inputs=args, device=device) for bd, args in launches])
 
 
 def _flat_empty(shape, dt, device) -> wp.array:

@@ -17,7 +17,8 @@ One run measures, in order:
 How it is timed: compilation and warm-up (one call per ring input, at least) happen before any timed region.
 Inputs rotate through a ring of buffers sized so that the working set exceeds the last-level cache (4x the
 cache, at most 16 inputs; each row records ``ring``, ``working_set_bytes`` and ``exceeds_cache``). On the CPU,
-``time.perf_counter`` around each call (Warp CPU launches run synchronously, on one thread). On CUDA, CUDA events
+``time.perf_counter`` around each call (Warp CPU launches run synchronously, split in row bands over
+:func:`relvis_warp.cpu_threads` threads). On CUDA, CUDA events
 around one replay of a CUDA graph of B calls (B chosen so that a replay takes about 2 ms), divided by B; calls
 that cannot be captured (``sensor_map`` builds its table per call; FAST's one-shot ``fast()``, used only when
 ``FastDetector`` is missing, reads its count back) and PyTorch baselines are timed with events around B plain calls
@@ -49,6 +50,7 @@ import numpy as np
 import warp as wp
 
 from ._arrays import init
+from ._threads import cpu_threads
 
 EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_INTERRUPT = 0, 1, 2, 130
 
@@ -510,7 +512,7 @@ def _time_torch(ctx: _Ctx, step: Callable[[int], object], ring: int) -> tuple[li
 
 def _row(ctx: _Ctx, **kw) -> dict:
     r = dict.fromkeys(COLUMNS)
-    r.update(device=ctx.name, threads="CUDA" if ctx.cuda else "single-threaded")
+    r.update(device=ctx.name, threads="CUDA" if ctx.cuda else f"{cpu_threads()} CPU threads (row bands)")
     r.update(kw)
     r.update(ctx.meta)
     if r["bytes"] and r["seconds"]:
@@ -671,7 +673,7 @@ def _ceilings(ctx: _Ctx) -> None:
                       shape=[d2d], dtype="uint8", **st, batch=1, timing="perf_counter", ring=1,
                       working_set_bytes=2 * d2d, exceeds_cache=None if ctx.cache is None else 2 * d2d > ctx.cache,
                       bytes=bytes_copy(d2d), threads=label,
-                      note="a memory-bandwidth probe; Warp CPU kernels run on one thread"))
+                      note="a memory-bandwidth probe"))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -1298,7 +1300,7 @@ def run(device=None, *, quick: bool = False, sizes: str | None = None, repeats: 
     cache = meta["cache_bytes"]
     ctx = _Ctx(device=dev, quick=quick, repeats=reps, warmup=1 if quick else 2, graphs=graphs, baselines=baselines,
                cache=cache, meta=meta, emit=emit, torch=torch, cv2=cv2)
-    threads = "CUDA" if dev.is_cuda else "Warp CPU launches single-threaded"
+    threads = "CUDA" if dev.is_cuda else f"Warp CPU launches in row bands on {cpu_threads()} threads"
     say(f"relvis bench: {dev} ({meta['card']}; {threads}; cache {_mib(cache) if cache else 'unknown'}), "
         f"Warp {meta['warp']}, NumPy {meta['numpy']}, OpenCV {meta['opencv']}"
         + (f", torch {meta['torch']}" if meta["torch"] else "")
@@ -1371,7 +1373,7 @@ def run(device=None, *, quick: bool = False, sizes: str | None = None, repeats: 
     if ctx.ceiling_gbps:
         say(f"ceiling: {ctx.ceiling} = {ctx.ceiling_gbps:.1f} GB/s; GB/s counts each kernel's minimal traffic; "
             "ratio = baseline time / relvis time (> 1: relvis faster)"
-            + ("" if dev.is_cuda else "; Warp's CPU backend runs each launch on one thread"))
+            + ("" if dev.is_cuda else f"; CPU kernels on {cpu_threads()} threads (RELVIS_CPU_THREADS)"))
     return rows
 
 

@@ -61,7 +61,8 @@ def intrinsics(F, px, py, u0, v0, skew=0.0, *, check: bool = True, dtype=None, o
     if check:
         _check_scalars(call, ("F", "px", "py"), ("u0", "v0", "skew"))
     res = call.output((3, 3), out=out)
-    call.launch(_kern(call).intrinsics, [call.view(n) for n in ("F", "px", "py", "u0", "v0", "skew")] + [res.view])
+    call.launch(_kern(call).intrinsics, [call.view(n) for n in ("F", "px", "py", "u0", "v0", "skew")] + [res.view],
+                bands=True)
     return res.result()
 
 
@@ -82,7 +83,8 @@ def intrinsics_from_pixels(fx, fy, cx, cy, skew=0.0, *, check: bool = True, dtyp
     if check:
         _check_scalars(call, ("fx", "fy"), ("cx", "cy", "skew"))
     res = call.output((3, 3), out=out)
-    call.launch(_kern(call).intrinsics_pixels, [call.view(n) for n in ("fx", "fy", "cx", "cy", "skew")] + [res.view])
+    call.launch(_kern(call).intrinsics_pixels, [call.view(n) for n in ("fx", "fy", "cx", "cy", "skew")] + [res.view],
+                bands=True)
     return res.result()
 
 
@@ -98,7 +100,7 @@ def projection(K, R, T, *, out=None, device=None):
     """
     call = Call(device, {"K": (K, (3, 3)), "R": (R, (3, 3)), "T": (T, (3,))})
     res = call.output((3, 4), out=out)
-    call.launch(_kern(call).projection, [call.view("K"), call.view("R"), call.view("T"), res.view])
+    call.launch(_kern(call).projection, [call.view("K"), call.view("R"), call.view("T"), res.view], bands=True)
     return res.result()
 
 
@@ -223,7 +225,7 @@ def projection4d(K, psi, theta, phi, T, beta, *, time_row: bool = False, check: 
     res = call.output((rows, 5), out=out)
     view = contiguous_view(res.dev, kd.dim, vec_type((rows, 5), wp_scalar(call.dtype)), call.device)
     kern = _kern(call).projection4d_time if time_row else _kern(call).projection4d
-    kd.launch(kern, [kd.view("K"), kd.view("D"), view])
+    kd.launch(kern, [kd.view("K"), kd.view("D"), view], bands=True)
     return res.result()
 
 

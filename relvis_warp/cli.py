@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_PARTIAL, EXIT_INTERRUPT, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
@@ -264,5 +265,21 @@ def main(argv=None) -> int:
         return EXIT_TERMINATED if term else EXIT_INTERRUPT
 
 
+def entry() -> None:
+    """The ``relvis`` command: :func:`main`, then a prompt exit. Once main has returned every output is complete, so
+    a SIGINT / SIGTERM from then on is ignored, and the interpreter's teardown (half a second of freeing Warp's
+    modules and arrays, during which Python no longer handles signals) is skipped after the exit handlers ran."""
+    import atexit
+    import signal
+
+    rc = main()
+    for n in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(n, signal.SIG_IGN)
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -13,11 +13,13 @@ with its own pitch): only the ``width x height`` display area is read.
 
 from __future__ import annotations
 
+from functools import partial
 from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
 
+from . import _threads
 from ._arrays import get_device, read_arg, resolve_device
 from .kernels import color as _k
 
@@ -30,6 +32,8 @@ MATRICES = tuple(KR_KB)
 ORDERS = ("bgr", "rgb")
 CHROMA = ("nearest", "bilinear")
 ROTATIONS = {0: _k.ROT_NONE, 90: _k.ROT_CW90, 180: _k.ROT_180, 270: _k.ROT_CCW90}
+#: fewest output pixels a CPU band converts: a band launch costs tens of microseconds
+CPU_BAND_PIXELS = 1 << 14
 """Clockwise rotations in degrees (OpenCV's convention for a container's rotation tag: 90 -> ``ROTATE_90_CLOCKWISE``,
 270 -> ``ROTATE_90_COUNTERCLOCKWISE``) and the kernel's codes."""
 
@@ -174,9 +178,17 @@ class Nv12Params:
 def launch_nv12(y: wp.array, uv: wp.array, p: Nv12Params, out: wp.array, device, stream=None) -> None:
     """Launch the conversion (no validation: ``y``, ``uv`` 2-D uint8 wp.arrays, ``out`` of shape ``p.out_shape``)."""
     oh, ow = p.out_shape[0], p.out_shape[1]
-    chunk = ow if device.is_cpu else 1
-    wp.launch(_k._nv12_to_bgr, dim=(oh, (ow + chunk - 1) // chunk),
-              inputs=[y, uv, p.width, p.height, p.cw, p.ch, *p.args, out, chunk], device=device, stream=stream)
+    args = [y, uv, p.width, p.height, p.cw, p.ch, *p.args]
+    if not device.is_cpu:
+        wp.launch(_k._nv12_to_bgr, dim=(oh, ow), inputs=[*args, 0, out, 1], device=device, stream=stream)
+        return
+    # bands of output rows side by side on the package's thread pool (integer arithmetic: any split, same bytes)
+    parts = min(_threads.cpu_threads(), max(1, oh * ow // CPU_BAND_PIXELS))
+    cuts = _threads.bands(oh, parts)
+    if len(cuts) > 1:
+        _threads.ensure_loaded(_k._nv12_to_bgr, device)
+    _threads.run([partial(wp.launch, _k._nv12_to_bgr, dim=(r1 - r0, 1), inputs=[*args, r0, out, ow], device=device)
+                  for r0, r1 in cuts])
 
 
 def nv12_to_bgr(y, uv, width: int, height: int, *, matrix: str = "bt709", full_range: bool = False,

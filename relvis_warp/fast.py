@@ -25,11 +25,14 @@ import math
 import numpy as np
 import warp as wp
 
+from . import _threads
 from ._arrays import Image, get_device, row_launch
 from .errors import warn
 from .kernels import fast as _k
 
 CHANNELS = (1, 3, 4)
+#: row chunks per CPU thread (the bands claim them as they go)
+_CHUNKS_PER_THREAD = 4
 
 
 def _check_threshold(threshold) -> int:
@@ -73,6 +76,10 @@ def default_capacity(shape, nonmax: bool) -> int:
     return max(n, 1)
 
 
+def _check_threads(threads) -> int:
+    return _threads.cpu_threads() if threads is None else _threads.check_count(threads, "threads")
+
+
 def _check_capacity(max_keypoints, shape, nonmax: bool) -> int:
     if max_keypoints is None:
         return default_capacity(shape, nonmax)
@@ -97,46 +104,91 @@ class FastDetector:
         device: where the state lives (default :func:`relvis_warp.default_device`).
         opencv_scores: True (default): the score column is OpenCV's response (0 without suppression); False:
             always the corner score.
+        threads: CPU threads a detection is split over (default ``relvis_warp._threads.cpu_threads()``, read
+            here, when the detector is made; ignored on CUDA). The result does not depend on it.
 
     After :meth:`detect`, on the device: :attr:`keypoints` ``(capacity, 3)`` float32 ``(x, y, score)`` rows,
     valid up to :attr:`count` ``[0]``; :attr:`count` ``(1,)`` int32, the rows written (``<= capacity``);
     :attr:`found` ``(1,)`` int32, the corners found (``> count[0]`` only on overflow); :attr:`corners`
     ``(H, W)`` uint8, ``score + 1`` at every corner before suppression and 0 elsewhere. :meth:`to_numpy` reads
-    them back. A CPU detect is two launches; a CUDA detect four (five for colour), with fixed arguments, no
-    allocation and no host sync when the frame is a contiguous ``wp.array`` on the device, so it can be
-    captured in a CUDA graph (after one call has compiled the kernels).
+    them back. A CPU detect runs one prerecorded launch per thread side by side on the package's thread pool (a
+    second such step first for colour: the gray conversion); a CUDA detect is four launches (five for colour). Both
+    have fixed arguments, no allocation and no host sync when the frame is a contiguous ``wp.array`` on the
+    device; on CUDA it can be captured in a CUDA graph (after one call has compiled the kernels).
     """
 
     def __init__(self, shape, threshold: int = 20, nonmax: bool = True, *, max_keypoints: int | None = None,
-                 device=None, opencv_scores: bool = True, _path: str | None = None):
+                 device=None, opencv_scores: bool = True, threads: int | None = None, _path: str | None = None):
         self.shape = _check_shape(shape)
         self.threshold = _check_threshold(threshold)
         self.nonmax = _check_flag(nonmax, "nonmax")
         self.opencv_scores = _check_flag(opencv_scores, "opencv_scores")
         self.capacity = _check_capacity(max_keypoints, self.shape, self.nonmax)
+        threads = _check_threads(threads)
         self.device = get_device(device)
-        # "rows" (the CPU plan) or "tiled" (the CUDA plan); the tests run the CUDA plan on the CPU too
-        self._path = _path or ("rows" if self.device.is_cpu else "tiled")
-        if self._path not in ("rows", "tiled"):
-            raise ValueError(f"_path: expected 'rows' or 'tiled', got {_path!r}")
+        # "bands" (the CPU plan) or "tiled" (the CUDA plan); the tests run the CUDA plan on the CPU too
+        self._path = _path or ("bands" if self.device.is_cpu else "tiled")
+        if self._path not in ("bands", "tiled"):
+            raise ValueError(f"_path: expected 'bands' or 'tiled', got {_path!r}")
+        if self._path == "bands" and not self.device.is_cpu:
+            raise ValueError("_path: the 'bands' plan runs on the CPU only")
         H, W, C = self.shape
         d = self.device
         self._n = H * W
         self._gray = wp.empty(self._n, dtype=wp.uint8, device=d) if C != 1 else None
-        # the corner map, zero-padded to whole uint64 words (the CPU compaction reads it 8 bytes at a time)
-        nw = (self._n + 7) // 8
-        self._code_buf = wp.zeros(8 * nw, dtype=wp.uint8, device=d)
-        self._code = self._code_buf[: self._n]
-        self._words = wp.array(ptr=self._code_buf.ptr, dtype=wp.uint64, shape=(nw,), device=d, copy=False)
-        self._words._ref = self._code_buf
+        self._code = wp.zeros(self._n, dtype=wp.uint8, device=d)
         self.corners = self._code.reshape((H, W))
         self.keypoints = wp.empty((self.capacity, 3), dtype=wp.float32, device=d)
         self._counts = wp.zeros(2, dtype=wp.int32, device=d)  # [written, found]
         self.count = self._counts[0:1]
         self.found = self._counts[1:2]
+        #: CPU threads the detection is split over (1 on CUDA)
+        self.threads = threads if self._path == "bands" else 1
+        self._src_ptr = None  # the frame the recorded CPU launches point at
         if self._path == "tiled":
             self._row_count = wp.empty(H, dtype=wp.int32, device=d)
             self._row_off = wp.empty(H, dtype=wp.int32, device=d)
+        else:
+            self._record_bands()
+
+    def _record_bands(self) -> None:
+        """Allocate the CPU plan's buffers and record its launches (see ``relvis_warp.kernels.fast``)."""
+        H, W, C = self.shape
+        d = self.device
+        T = self.threads
+        # chunks of the interior rows [3, H - 3), claimed by the bands as they go (a few per band, so that a band
+        # that starts late costs little); rows outside are never written (zero from here on)
+        if H >= 7 and W >= 7:
+            rows = [3 + a for a, _ in _threads.bands(H - 6, 1 if T == 1 else _CHUNKS_PER_THREAD * T)] + [H - 3]
+        else:
+            rows = [0, H]  # nothing to test (one chunk, no row scored)
+        self._rows = wp.array(np.array(rows, np.int32), dtype=wp.int32, device=d)
+        self._wpr = (W + 63) // 64  # words of a row's bit mask
+        self._bits = wp.zeros(H * self._wpr, dtype=wp.uint64, device=d)
+        self._dwpr = ((W + 7) // 8 + 63) // 64  # words of a row's mask of 8-byte groups set in the corner map
+        self._dirty = wp.zeros(H * self._dwpr, dtype=wp.uint64, device=d)
+        nw = max((W - 6 + 7) // 8, 1)
+        nwt = nw + (nw + 63) // 64 + 16  # a row's quarter-test words, their summary, 128 bytes apart
+        self._halo = wp.zeros(T * 2 * W, dtype=wp.uint8, device=d)  # per band: the rows just above and below a chunk
+        self._scratch = wp.zeros(T * nwt, dtype=wp.uint64, device=d)  # per band: a row's quarter-test words
+        self._sync = wp.zeros(2, dtype=wp.int64, device=d)  # [chunks claimed, chunks finished], over all frames
+        img = self._gray if C != 1 else self._code  # a placeholder for a gray frame: set per frame
+        for k in (_k.band_cpu, _k.gray_cpu):
+            _threads.ensure_loaded(k, d)  # on this thread, before any band launches
+        with_score = int(self.nonmax or not self.opencv_scores)
+        band = [wp.launch(_k.band_cpu, dim=1, device=d, record_cmd=True,
+                          inputs=[img, H, W, self.threshold, int(self.nonmax), self._rows, self._code, self._bits,
+                                  self._wpr, self._dirty, self._dwpr, self._halo[2 * W * i: 2 * W * (i + 1)],
+                                  self._scratch[nwt * i: nwt * (i + 1)], self._sync, T, with_score, self.capacity,
+                                  self.keypoints, self._counts])
+                for i in range(T)]
+        gray = [wp.launch(_k.gray_cpu, dim=1, device=d, record_cmd=True,
+                          inputs=[self._gray, C, self._gray, y0 * W, y1 * W])
+                for y0, y1 in (_threads.bands(H, T) if C != 1 else [])]
+        # the launches whose argument 0 is the frame (the gray conversion, or the bands of a gray frame)
+        self._frame_cmds = gray or band
+        self._steps = [_threads.BandLaunches([[c] for c in cmds]) for cmds in (gray, band) if cmds]
+        self._pending = False  # True while a detect runs: one that stopped part-way leaves the state mid-frame
 
     def _frame(self, frame) -> wp.array:
         """The frame as a flat uint8 array on the device (no copy for a contiguous device array or CPU NumPy)."""
@@ -158,18 +210,24 @@ class FastDetector:
     def _run(self, flat: wp.array) -> None:
         H, W, C = self.shape
         d = self.device
+        if self._path == "bands":
+            if flat.ptr != self._src_ptr:  # a new frame buffer: point the recorded launches at it
+                for cmd in self._frame_cmds:
+                    cmd.set_param_at_index(0, flat)
+                self._src_ptr = flat.ptr
+            if self._pending:  # a detect that stopped part-way: start from a clean state
+                for a in (self._sync, self._code, self._bits, self._dirty):
+                    a.zero_()
+            self._pending = True
+            for step in self._steps:  # each step ends when all its bands have
+                step.launch()
+            self._pending = False
+            return
         img = flat
         if C != 1:
             row_launch(_k.gray_rows, self._n, W, [flat, C, self._gray], d)
             img = self._gray
         nonmax, with_score = int(self.nonmax), int(self.nonmax or not self.opencv_scores)
-        if self._path == "rows":
-            self._code_buf.zero_()  # a memset: the row kernel stores corners only
-            wp.launch(_k.score_rows, dim=H, inputs=[img, H, W, self.threshold, self._code], device=d)
-            wp.launch(_k.compact_cpu, dim=1, device=d,
-                      inputs=[self._code, self._words, W, nonmax, with_score, self.capacity, self.keypoints,
-                              self._counts])
-            return
         wp.launch(_k.score_pixels, dim=(H, W), inputs=[img, H, W, self.threshold, self._code], device=d)
         wp.launch_tiled(_k.nms_count_tiled, dim=[H], block_dim=_k.BLOCK, device=d,
                         inputs=[self._code, H, W, nonmax, self._row_count])

@@ -7,9 +7,12 @@ input's kind on its device (see ``relvis_warp._arrays``). Non-contiguous inputs 
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import warp as wp
 
+from . import _threads
 from ._arrays import Image, get_device, read_arg, row_launch, to_numpy
 from .kernels import frame_pass as _fp
 from .kernels import sensor_map as _sm
@@ -131,9 +134,8 @@ class Superimposer:
         (rounded half up), i.e. the mean absolute difference. Returns a ``(H, W, C)`` device array."""
         if mode not in DISPLAY_MODES:
             raise ValueError(f"mode: expected one of {DISPLAY_MODES}, got {mode!r}")
-        denom = self._wdt(max(self.k - 1, 1))
-        row_launch(self._kern["display"], self.n, self._row, [self.acc, DISPLAY_MODES.index(mode), denom, self._view],
-                   self.device)
+        row_launch(self._kern["display"], self.n, self._row,
+                   [self.acc, DISPLAY_MODES.index(mode), *_display_args(self.k, self._wdt), self._view], self.device)
         return self._view.reshape(self.shape)
 
 
@@ -158,6 +160,12 @@ def _stream_frame(frame, shape, n, device, staging: wp.array) -> wp.array:
     return staging
 
 
+def _display_args(k: int, wdt) -> tuple:
+    """The display kernels' (denom, half, magic) for a window of k frames."""
+    den = max(k - 1, 1)
+    return wdt(den), wp.uint32(den // 2), wp.uint64(_si.magic16(den))
+
+
 def display(N, k: int, mode: str = "saturate", *, out=None, device=None):
     """A uint8 view of an accumulator N_k (``(..., C)`` uint16/uint32): ``"saturate"`` or ``"mean"`` (N / (k-1))."""
     if mode not in DISPLAY_MODES:
@@ -167,7 +175,7 @@ def display(N, k: int, mode: str = "saturate", *, out=None, device=None):
     out, ret = img.empty(img.shape, np.uint8, out)
     wdt = wp.dtype_from_numpy(img.dtype)
     row_launch(_si.KERNELS[wdt]["display"], img.size, img.shape[-2] * img.shape[-1],
-               [img.flat, DISPLAY_MODES.index(mode), wdt(max(k - 1, 1)), out], img.device)
+               [img.flat, DISPLAY_MODES.index(mode), *_display_args(k, wdt), out], img.device)
     return ret()
 
 
@@ -339,11 +347,21 @@ def green_ratio(maps, order: str = "bgr", *, device=None):
     m = img.shape[0] if stack else 1
     h, w, c = img.shape[-3:]
     npix = h * w
-    counts = wp.zeros(m, dtype=wp.int64, device=img.device)
-    chunk = w if img.device.is_cpu else 64
-    wp.launch(_sm._green_count, dim=(m, (npix + chunk - 1) // chunk),
-              inputs=[img.flat, npix, c, order.index("g"), counts, chunk], device=img.device)
-    ratio = counts.numpy() / npix
+    g, d = order.index("g"), img.device
+    if d.is_cpu:
+        # row bands side by side, each counting into its own row of ``counts`` (summed in band order)
+        parts = _threads.bands(h)
+        counts = wp.zeros((len(parts), m), dtype=wp.int64, device=d)
+        _threads.ensure_loaded(_sm._green_count, d)
+        _threads.run([partial(wp.launch, _sm._green_count, dim=(m, r1 - r0), device=d,
+                              inputs=[img.flat, npix, c, g, counts[j], r0 * w, w]) for j, (r0, r1) in enumerate(parts)])
+        ratio = counts.numpy().sum(0) / npix
+    else:
+        counts = wp.zeros(m, dtype=wp.int64, device=d)
+        chunk = 64
+        wp.launch(_sm._green_count, dim=(m, (npix + chunk - 1) // chunk),
+                  inputs=[img.flat, npix, c, g, counts, 0, chunk], device=d)
+        ratio = counts.numpy() / npix
     return ratio if stack else float(ratio[0])
 
 
@@ -379,11 +397,13 @@ class FramePass:
         delta, zero, out_of_range, eps: Eq. 55 settings as in :func:`sensor_intensity`.
         display: ``"saturate"`` or ``"mean"``: the uint8 view of N_k that ``hist_N`` counts and ``view`` holds.
         order: channel names for the green test (``"bgr"``, ``"rgb"``, ``"bgra"``, ``"rgba"``; ignored for C = 1).
+        threads: CPU only: the row bands run side by side (default :func:`relvis_warp.cpu_threads`, read now).
     """
 
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, write_maps: bool = False, write_view: bool = False,
                  delta: float = 128.0, zero: str = "previous", out_of_range: str = "zero", eps: float = 1e-12,
-                 display: str = "saturate", order: str = "bgr", device=None, _tiled_on_cpu: bool = False,
+                 display: str = "saturate", order: str = "bgr", threads: int | None = None, device=None,
+                 _tiled_on_cpu: bool = False,
                  _block_dim: int | None = None, _blocks_per_sm: int | None = None, _replicas: int | None = None):
         shape = tuple(int(s) for s in shape)
         if len(shape) != 3 or shape[2] not in (1, 3, 4) or min(shape) < 1:
@@ -428,17 +448,52 @@ class FramePass:
         self.hist_N = wp.zeros((c, 256), dtype=wp.int64, device=d)
         self.map_hist = wp.zeros((m, c, 256), dtype=wp.int64, device=d)
         self.green = wp.zeros(mm, dtype=wp.int64, device=d)
+        self._threads = _threads.cpu_threads() if threads is None else _threads.check_count(threads, "threads")
         self._tiled = not d.is_cpu or _tiled_on_cpu
         if self._tiled:
             self._setup_tiled(_block_dim, _blocks_per_sm, _replicas)
         else:
-            self._hist32 = wp.zeros(_fp.MAX_BINS, dtype=wp.int32, device=d)
-            self._histn32 = wp.zeros(_fp.MAX_BINS, dtype=wp.int32, device=d)
-            self._green32 = wp.zeros(mm, dtype=wp.int32, device=d)
-            # with no map axes the end kernel still runs once per channel, on a 1 x 256 table of its own
-            self._end_lut = self.lut if m else wp.zeros((1, 256), dtype=wp.uint8, device=d)
-            self._end_map_hist = self.map_hist if m else wp.zeros((1, c, 256), dtype=wp.int64, device=d)
-            self._kern = _fp.KERNELS[self._wdt]["rows"]
+            self._setup_bands()
+
+    def _setup_bands(self):
+        """CPU: the frame's rows in bands (one per CPU thread, :func:`relvis_warp._threads.bands`), each band a
+        recorded launch with its own partial counters, then ``_joint`` and ``_end`` sum them in band order (so
+        every result is independent of the thread count)."""
+        d, (h, w, c), m = self._device, self._shape, self._n_maps
+        mm = max(m, 1)
+        parts = _threads.bands(h, self._threads)
+        nb = len(parts)
+        self._green_on = int(c >= 3 and m > 0)
+        nj = _fp.JOINT_REPLICAS * _fp.JOINT_BINS if self._green_on else 1
+        nh = _fp.HIST_REPLICAS * c * 256
+        self._hist32 = wp.zeros((nb, nh), dtype=wp.int32, device=d)
+        self._histn32 = wp.zeros((nb, nh), dtype=wp.int32, device=d)
+        self._j1 = wp.zeros((nb, nj), dtype=wp.int32, device=d)
+        self._j2 = wp.zeros((nb, nj), dtype=wp.int32, device=d)
+        self._bflags = wp.zeros((nb, _fp.BAND_FLAGS), dtype=wp.int32, device=d)
+        self._e1 = wp.zeros((256, 257) if self._green_on else (1, 1), dtype=wp.int32, device=d)
+        self._f2 = wp.zeros((256, 256) if self._green_on else (1, 1), dtype=wp.int32, device=d)
+        kern = _fp.BANDS[(self._wdt, c)]
+        for k in (kern, _fp._begin):
+            _threads.ensure_loaded(k, d)
+        row = w * c
+        _, half, magic = _display_args(self._k, self._wdt)
+        self._bands = _threads.BandLaunches([[wp.launch(kern, dim=1, device=d, record_cmd=True, inputs=[
+            self._frame, r0 * row, r1 * row, self._green_on, self.state, self.prev, self._ring, self.acc, self.lut, m,
+            int(self.write_maps), self._maps, self._mode, self._denom, half, magic, int(self.write_view), self._view,
+            self._hist32[j], self._histn32[j], self._j1[j], self._j2[j], self._bflags[j]])] for j, (r0, r1) in
+            enumerate(parts)])
+        self._begin_cmd = wp.launch(_fp._begin, dim=(mm, 256), device=d, record_cmd=True, inputs=[
+            self._prev_s, self._cur_s, self._prev_lam, self.state, self._scale, self._eps, self._zp, self._rp,
+            self.lam, self.lut]) if m else None
+        self._joint_cmd = wp.launch(_fp._joint, dim=256, device=d, record_cmd=True, inputs=[
+            self._j1, self._j2, self._bflags, self._e1, self._f2]) if self._green_on else None
+        self._end_cmd = wp.launch(_fp._end, dim=(mm, c), device=d, record_cmd=True, inputs=[
+            self._hist32, self._histn32, self._bflags, self._e1, self._f2, self.lut, self.lam, self._cur_s, m,
+            self._green_on,
+            self._k - 1, self.state, self.hist, self.hist_N, self.map_hist, self.green, self._prev_s,
+            self._prev_lam])
+        self._bound = (self._frame.ptr, self._cur_s.ptr)
 
     def _setup_tiled(self, block_dim, blocks_per_sm, R):
         d, c = self._device, self._shape[2]
@@ -457,7 +512,7 @@ class FramePass:
         self._nomask = wp.zeros((1, 1), dtype=wp.uint8, device=d)
         # the "mean" view as a multiply: ceil(2^32 / d) (uint16 N only; see kernels.frame_pass.mean16)
         den = max(self._k - 1, 1)
-        self._magic = wp.uint64(-(-(1 << 32) // den))
+        self._magic = wp.uint64(_si.magic16(den))
         cpu = d.is_cpu
         bd = int(block_dim) if block_dim else (1 if cpu else _fp.BLOCK_DIM)
         bps = int(blocks_per_sm) if blocks_per_sm else _fp.BLOCKS_PER_SM
@@ -539,19 +594,19 @@ class FramePass:
             wp.launch_tiled(self._pass, dim=[self._nblk], block_dim=self._bd, device=d,
                             inputs=self._pass_inputs(f, cur))
             return
+        # the CPU: rebind the recorded launches only when the frame or the samples live elsewhere than last time
+        if (f.ptr, cur.ptr) != self._bound:
+            self._bands.set_param_at_index(0, f)
+            if m:
+                self._begin_cmd.set_param_at_index(1, cur)
+            self._end_cmd.set_param_at_index(7, cur)
+            self._bound = (f.ptr, cur.ptr)
         if m:
-            wp.launch(_fp._begin, dim=(m, 256), inputs=[*begin, self._hist32, self._histn32, self._green32], device=d)
-        else:
-            self._hist32.zero_()
-            self._histn32.zero_()
-        wp.launch(self._kern, dim=self.shape[0], device=d, inputs=[
-            f, self.npix, self.shape[2], self._g, self.state, self.prev, self._ring, self.acc, self.lut, self._maps,
-            int(self.write_maps), self._mode, self._denom, int(self.write_view), self._view, self._hist32,
-            self._histn32, self._green32, self.shape[1]])
-        wp.launch(_fp._end, dim=(max(m, 1), self.shape[2]),
-                  inputs=[self._hist32, self._histn32, self._green32, self._end_lut, self.lam, cur, self.shape[2],
-                          self.k - 1, self.state, self.hist, self.hist_N, self._end_map_hist, self.green,
-                          self._prev_s, self._prev_lam], device=d)
+            self._begin_cmd.launch()
+        self._bands.launch()
+        if self._green_on:
+            self._joint_cmd.launch()
+        self._end_cmd.launch()
 
     def _pass_inputs(self, f: wp.array, cur: wp.array) -> list:
         """Arguments of the CUDA pass (kernels.frame_pass.pass_words) for frame ``f`` and samples ``cur``."""

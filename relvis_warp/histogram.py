@@ -12,11 +12,12 @@ device-resident arguments, else :func:`relvis_warp.default_device`.
 from __future__ import annotations
 
 import math
-from functools import cache
+from functools import cache, partial
 
 import numpy as np
 import warp as wp
 
+from . import _threads
 from ._arrays import Call, read_arg, wp_scalar
 from .kernels import histogram as _k
 
@@ -149,6 +150,70 @@ def _cpu_lut(C: int, bins: int, lo: int, hi: int) -> wp.array:
     return wp.array(lut, dtype=wp.int32, device="cpu")
 
 
+#: fewest bytes of image a CPU band counts: a band launch costs tens of microseconds
+CPU_BAND_BYTES = 1 << 17
+
+
+def _rows(a: wp.array, f0: int, f1: int) -> wp.array:
+    """Rows ``[f0, f1)`` of a 2-D view (a row stride of 0, a shared mask or a never-read placeholder, stays 0)."""
+    v = wp.array(ptr=a.ptr + f0 * a.strides[0], dtype=a.dtype, shape=(f1 - f0, a.shape[1]), strides=a.strides,
+                 device=a.device, copy=False)
+    v._ref = a
+    return v
+
+
+def _histogram_cpu(img2, words, mask2, has_mask, res, T, C, n, nf, bins, lo, hi, mode, shift, packed, dev):
+    """The CPU counts of ``nf`` frames of ``n`` values into ``res``, in bands side by side.
+
+    With at least as many frames as threads (and evenly enough: 4 frames a band, or a multiple of the thread
+    count), each band takes whole frames. Otherwise each band takes a range of every frame's uint32 word groups
+    (``packed``: uint8 without a mask) or pixels. Every band counts into its own zeroed int64 scratch (uint8 frames:
+    ``CPU_REPLICAS`` replicas of each frame's counts), and the scratch is summed into ``res`` afterwards. Counts are
+    integers, so the result is the same for every thread count.
+    """
+    nb = C * bins
+    npix = n // C
+    if T == wp.uint8:
+        reps = _k.CPU_REPLICAS
+        gbytes = 12 if C == 3 else 4  # whole pixels in whole uint32 words
+        ngroups = n // gbytes if packed and not has_mask else 0
+        tail0 = ngroups * gbytes // C  # the pixels after the last whole group, counted singly
+        lut = _cpu_lut(C, bins, lo, hi)
+        direct = int(mode == _k.MODE_DIRECT and bins == 256)
+
+        def inputs(f0, f1, u0, u1, last, o):
+            g = (u0, u1) if ngroups else (0, 0)
+            p = ((tail0, npix) if last else (0, 0)) if ngroups else (u0, u1)
+            return [_rows(img2, f0, f1), _rows(words, f0, f1), *g, *p, _rows(mask2, f0, f1), has_mask, lut, direct,
+                    nb, o]
+    else:
+        reps = 1
+        ngroups = 0
+
+        def inputs(f0, f1, u0, u1, last, o):
+            return [_rows(img2, f0, f1), u0, u1, _rows(mask2, f0, f1), has_mask, lo, hi - lo, bins, mode, shift, o]
+
+    units = ngroups if ngroups else npix
+    kernel = _k.CPU[(T, C)]
+    parts = min(_threads.cpu_threads(), max(1, nf * n * np.dtype(wp.dtype_to_numpy(T)).itemsize // CPU_BAND_BYTES))
+    if parts > 1 and nf >= parts and (nf % parts == 0 or nf >= 4 * parts):
+        cuts = _threads.bands(nf, parts)
+        scratch = np.zeros((1, nf, reps * nb), np.int64)
+        w = wp.array(scratch[0], dtype=wp.int64, device=dev, copy=False)
+        launches = [(f1 - f0, inputs(f0, f1, 0, units, True, _rows(w, f0, f1))) for f0, f1 in cuts]
+    else:
+        cuts = _threads.bands(units, parts)
+        scratch = np.zeros((len(cuts), nf, reps * nb), np.int64)
+        launches = [(nf, inputs(0, nf, u0, u1, j == len(cuts) - 1,
+                                wp.array(scratch[j], dtype=wp.int64, device=dev, copy=False)))
+                    for j, (u0, u1) in enumerate(cuts)]
+    if len(launches) > 1:
+        _threads.ensure_loaded(kernel, dev)
+    _threads.run([partial(wp.launch, kernel, dim=d, inputs=a, device=dev) for d, a in launches])
+    # bands and replicas summed in int64: any order gives the same counts
+    np.sum(scratch.reshape(-1, nf, reps, nb), axis=(0, 2), out=res.dev.numpy().reshape(nf, nb))
+
+
 def histogram(image, bins=256, mask=None, *, range=None, out=None, device=None):
     """Exact per-channel histograms of uint8 frames or integer accumulators, as int64 counts.
 
@@ -219,16 +284,8 @@ def histogram(image, bins=256, mask=None, *, range=None, out=None, device=None):
     words = _view2d(img, wp.uint32, nf, nw, n, 4) if nw else _view2d(img, wp.uint32, 1, 1, 0, 0)
 
     if dev.is_cpu:
-        out2 = _view2d(res.dev, wp.int64, nf, nb, nb * 8, 8)
-        if dt == np.uint8:
-            group = 12 if C == 3 else 4
-            ngroups = n // group if nw else 0
-            direct = int(mode == _k.MODE_DIRECT and bins == 256)
-            wp.launch(_k.CPU[(T, C)], dim=nf, device=dev,
-                      inputs=[img2, words, ngroups, mask2, has_mask, _cpu_lut(C, bins, lo, hi), direct, out2])
-        else:
-            wp.launch(_k.CPU[(T, C)], dim=nf, device=dev,
-                      inputs=[img2, mask2, has_mask, lo, hi - lo, bins, mode, shift, out2])
+        _histogram_cpu(img2, words, mask2, has_mask, res, T, C, n, nf, bins, lo, hi, mode, shift,
+                       dt == np.uint8 and nw > 0, dev)
         return res.result()
 
     out1 = wp.array(ptr=res.dev.ptr, dtype=wp.int64, shape=(nf * nb,), device=dev, copy=False)

@@ -76,6 +76,14 @@ def _launch_strided(call: Call, kernel, x: str, res, args: list, nthreads: int) 
               device=call.device, block_dim=_k.STRIDED_BLOCK)
 
 
+def _rows_flat(call: Call, x: str, res) -> int:
+    """1 when the four-vectors of argument ``x`` and of the output lie contiguously along each launch row (the CPU
+    row kernels then read and write them through raw pointers), else 0."""
+    isz = 4 * call.dtype.itemsize
+    d3 = call.dim[3]
+    return int(d3 == 1 or (call.view(x).strides[3] == isz and res.view.strides[3] == isz))
+
+
 def _kern(call: Call):
     return _k.KERNELS[wp_scalar(call.dtype)]
 
@@ -86,7 +94,7 @@ def _finish(call: Call, out, valid_name: str | None, return_valid: bool, speed: 
         return out.result()
     mask = call.output((), dtype=np.uint8, name="valid")
     kern = _kern(call).valid_speed if speed else _kern(call).valid_beta
-    call.launch(kern, [call.view(valid_name), mask.view])
+    call.launch(kern, [call.view(valid_name), mask.view], bands=True)
     return out.result(), mask.result()
 
 
@@ -112,7 +120,7 @@ def _of_velocity(kernel_name: str, beta, check: bool, return_valid: bool, out, d
         call = Call(device, {"beta": (beta, (3,))})
         _checked(call, "beta", check)
         res = call.output((), out=out)
-        call.launch(getattr(_kern(call), kernel_name), [call.view("beta"), res.view])
+        call.launch(getattr(_kern(call), kernel_name), [call.view("beta"), res.view], bands=True)
         return _finish(call, res, "beta", return_valid)
     call = Call(device, {"beta": (beta, ())})
     _checked(call, "beta", check, speed=True)
@@ -122,7 +130,7 @@ def _of_velocity(kernel_name: str, beta, check: bool, return_valid: bool, out, d
     vel = wp.zeros(3, dtype=T, device=call.device)
     wp.copy(vel, call.args["beta"].dev, 0, 0, 1)
     view = contiguous_view(vel, (1, 1, 1, 1), vec_type((3,), T), call.device)
-    call.launch(getattr(_kern(call), kernel_name), [view, res.view])
+    call.launch(getattr(_kern(call), kernel_name), [view, res.view], bands=True)
     return _finish(call, res, "beta", return_valid, speed=True)
 
 
@@ -170,7 +178,7 @@ def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, r
         _checked(call, "beta", check)
         res = call.output((4, 4), out=out)
         T = wp_scalar(call.dtype)
-        call.launch(_kern(call).boost_matrix, [call.view("beta"), T(sign), res.view])
+        call.launch(_kern(call).boost_matrix, [call.view("beta"), T(sign), res.view], bands=True)
         return _finish(call, res, "beta", return_valid)
     if axis not in _AXES:
         raise ValueError(f"axis: expected None, 'x', 'y', 'z', 0, 1 or 2, got {axis!r}")
@@ -178,7 +186,7 @@ def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, r
     _checked(call, "beta", check, speed=True)
     res = call.output((4, 4), out=out)
     T = wp_scalar(call.dtype)
-    call.launch(_kern(call).axis_boost_matrix, [call.view("beta"), _AXES[axis], T(sign), res.view])
+    call.launch(_kern(call).axis_boost_matrix, [call.view("beta"), _AXES[axis], T(sign), res.view], bands=True)
     return _finish(call, res, "beta", return_valid, speed=True)
 
 
@@ -203,6 +211,11 @@ def boost(x, beta, *, active: bool = False, check: bool = True, return_valid: bo
         _launch_strided(call, _kern(call).boost_strided, "x", res, [call.view("beta"), sign], nthreads)
         return _finish(call, res, "beta", return_valid)
     const = call.broadcast_in_rows("beta")
+    if call.device.is_cpu:
+        # a row forms its matrix once and, contiguous, streams through raw pointers (kernels.lorentz, CPU kernels)
+        call.launch_rows(_kern(call).boost_cpu, [call.view("x"), call.view("beta"), sign, int(const),
+                                                 _rows_flat(call, "x", res), res.view])
+        return _finish(call, res, "beta", return_valid)
     # one velocity for many vectors: on CUDA a thread forms the matrix once for GPU_CHUNK_BOOST vectors
     call.launch_rows(_kern(call).boost, [call.view("x"), call.view("beta"), sign, int(const), res.view],
                      gpu_chunk=GPU_CHUNK_BOOST if const else 1)
@@ -217,7 +230,7 @@ def compose(a, b, *, out=None, device=None):
     """
     call = Call(device, {"a": (a, (4, 4)), "b": (b, (4, 4))})
     res = call.output((4, 4), out=out)
-    call.launch(_kern(call).matmul44, [call.view("a"), call.view("b"), res.view])
+    call.launch(_kern(call).matmul44, [call.view("a"), call.view("b"), res.view], bands=True)
     return res.result()
 
 
@@ -228,7 +241,7 @@ def inverse(L, *, out=None, device=None):
     """
     call = Call(device, {"L": (L, (4, 4))})
     res = call.output((4, 4), out=out)
-    call.launch(_kern(call).lorentz_inverse, [call.view("L"), res.view])
+    call.launch(_kern(call).lorentz_inverse, [call.view("L"), res.view], bands=True)
     return res.result()
 
 
@@ -240,7 +253,7 @@ def boost_velocity(L, *, out=None, device=None):
     """
     call = Call(device, {"L": (L, (4, 4))})
     res = call.output((3,), out=out)
-    call.launch(_kern(call).boost_velocity, [call.view("L"), res.view])
+    call.launch(_kern(call).boost_velocity, [call.view("L"), res.view], bands=True)
     return res.result()
 
 
@@ -258,7 +271,7 @@ def wigner_rotation(beta1, beta2, *, check: bool = True, device=None):
     _checked(call, "beta2", check)
     rot = call.output((4, 4), name="R")
     vel = call.output((3,), name="u")
-    call.launch(_kern(call).wigner, [call.view("beta1"), call.view("beta2"), rot.view, vel.view])
+    call.launch(_kern(call).wigner, [call.view("beta1"), call.view("beta2"), rot.view, vel.view], bands=True)
     return rot.result(), vel.result()
 
 
@@ -273,6 +286,10 @@ def transform(x, L, a=None, *, out=None, device=None):
     call = Call(device, {"x": (x, (4,)), "L": (L, (4, 4)), "a": (a, (4,))})
     res = call.output((4,), out=out)
     const = int(call.broadcast_in_rows("L") and call.broadcast_in_rows("a"))
+    if call.device.is_cpu:
+        call.launch_rows(_kern(call).affine4_cpu, [call.view("x"), call.view("L"), call.view("a"), const,
+                                                   _rows_flat(call, "x", res), res.view])
+        return res.result()
     call.launch_rows(_kern(call).affine4, [call.view("x"), call.view("L"), call.view("a"), const, res.view])
     return res.result()
 

@@ -25,11 +25,12 @@ symmetric under a -> -a, b -> -b and a <-> b (for sx = sy); z, zeta and e cancel
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import lru_cache, partial
 
 import numpy as np
 import warp as wp
 
+from . import _threads
 from ._arrays import Call, read_arg, to_numpy, wp_scalar
 from .kernels import mask as _k
 from .metric import SURFACE_QUANTITIES
@@ -182,12 +183,15 @@ def parabolic_mask(shape, center, *, form: str = "parabolic", scale=None, quanti
     res = call.output((), dtype=odt, out=out, batch=(h, w))
     if h * w:
         kern = _k.KERNELS[wp_scalar(call.dtype)].mask[wp_scalar(odt)]
-        dim, chunk = ((h, 1), w) if call.device.is_cpu else ((h, w), 1)
         F = wp.float64
-        wp.launch(kern, dim=dim, device=call.device,
-                  inputs=[call.view("center"), F(1.0 / sx), F(1.0 / sy), FORMS[form], SURFACE_QUANTITIES[quantity],
-                          F(1.0 / QUANTITY_DEGREE[quantity]), F(zetaf), F(zf), wp.vec4d(*ev.tolist()), F(g_ref),
-                          int(bool(invert)), F(thr), res.dev, chunk])
+        args = [call.view("center"), F(1.0 / sx), F(1.0 / sy), FORMS[form], SURFACE_QUANTITIES[quantity],
+                F(1.0 / QUANTITY_DEGREE[quantity]), F(zetaf), F(zf), wp.vec4d(*ev.tolist()), F(g_ref),
+                int(bool(invert)), F(thr)]
+        if call.device.is_cpu:
+            # bands of rows side by side; each pixel's value depends on its (row, column) only
+            _run_row_bands(kern, h, w, lambda r0, r1: [*args, r0, res.dev, w], call.device)
+        else:
+            wp.launch(kern, dim=(h, w), device=call.device, inputs=[*args, 0, res.dev, 1])
     return res.result()
 
 
@@ -224,9 +228,36 @@ def apply_mask(image, mask, *, out=None, device=None):
         img = _as3d(call.args["image"].dev, c)
         o = _as3d(res.dev, c)
         m = call.args["mask"].dev
-        dim, chunk = ((h, 1), w) if call.device.is_cpu else ((h, w), 1)
-        wp.launch(_k.APPLY[m.dtype], dim=dim, inputs=[img, m, o, chunk], device=call.device)
+        if call.device.is_cpu:
+            # bands of rows side by side: each band's image, mask and output rows (views, no copies)
+            _run_row_bands(_k.APPLY[m.dtype], h, w * c,
+                           lambda r0, r1: [_rows(img, r0, r1), _rows(m, r0, r1), _rows(o, r0, r1), w], call.device)
+        else:
+            wp.launch(_k.APPLY[m.dtype], dim=(h, w), inputs=[img, m, o, 1], device=call.device)
     return res.result()
+
+
+#: fewest values (pixels times channels) a CPU band gets: a band launch costs tens of microseconds
+CPU_BAND_VALUES = 1 << 15
+
+
+def _rows(a: wp.array, r0: int, r1: int) -> wp.array:
+    """Rows ``[r0, r1)`` of a 2-D or 3-D array (a view)."""
+    v = wp.array(ptr=a.ptr + r0 * a.strides[0], dtype=a.dtype, shape=(r1 - r0, *a.shape[1:]), strides=a.strides,
+                 device=a.device, copy=False)
+    v._ref = a
+    return v
+
+
+def _run_row_bands(kernel, h: int, row_values: int, inputs, device) -> None:
+    """Launch a CPU row kernel (one thread a row) over ``h`` rows as bands side by side on the package's thread
+    pool; ``inputs(r0, r1)`` gives the launch arguments of rows ``[r0, r1)``."""
+    parts = min(_threads.cpu_threads(), max(1, h * row_values // CPU_BAND_VALUES))
+    cuts = _threads.bands(h, parts)
+    if len(cuts) > 1:
+        _threads.ensure_loaded(kernel, device)
+    _threads.run([partial(wp.launch, kernel, dim=(r1 - r0, 1), inputs=inputs(r0, r1), device=device)
+                  for r0, r1 in cuts])
 
 
 def _as3d(a, c: int):

@@ -166,7 +166,7 @@ def metric_product(points, *, out=None, device=None):
     """
     call = _points_call(points, device)
     res = call.output((4, 4), out=out)
-    call.launch(_kern(call).metric_product, [call.view("points"), res.view])
+    call.launch(_kern(call).metric_product, [call.view("points"), res.view], bands=True)
     return res.result()
 
 
@@ -191,7 +191,7 @@ def metric_surface(points, quantity: str = "det", *, out=None, device=None):
     q = _quantity(quantity)
     call = _points_call(points, device)
     res = call.output((), out=out)
-    call.launch(_kern(call).metric_surface, [call.view("points"), q, res.view])
+    call.launch(_kern(call).metric_surface, [call.view("points"), q, res.view], bands=True)
     return res.result()
 
 

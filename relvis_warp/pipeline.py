@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import signal
 import sys
 import threading
 import time
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ._arrays import get_device, to_numpy
+from ._threads import cpu_threads
 from .errors import InputError, RelvisError, RelvisWarning
 from .io.imu import ImuLog
 from .io.sync import StreamAligner, align
@@ -204,16 +206,26 @@ class Pipeline:
         """
         self._open_out()
         self._finished = False
+        self._state: _Run | None = None
+        self._written: set = set()
         try:
-            return self._run(source, imu)
+            with _DeferredSignals() as self._signals:
+                summary = self._run(source, imu)
+                if self._signals.signum is not None and not summary.interrupted:
+                    # a signal after the run's last safe point: the summary says so, then the run stops with it
+                    e = _signal_error(self._signals.signum)
+                    summary.interrupted, summary.stopped = True, _stopped(e)
+                    self._write_summary(self._written)
+                    raise e
+                return summary
         except BaseException as e:
             if not self._finished:  # stopped before the stream began: say so in summary.json, then raise
                 s = self.summary
                 s.stopped = "error"
                 s.error = str(e) if isinstance(e, RelvisError) else f"internal error: {type(e).__name__}: {e}"
                 if isinstance(e, KeyboardInterrupt):
-                    s.stopped, s.error, s.interrupted = "interrupted", None, True
-                self._write_summary(set())
+                    s.stopped, s.error, s.interrupted = _stopped(e), None, True
+                self._write_summary(set(self._state.written) if self._state is not None else set())
             raise
         finally:
             self._release()
@@ -249,13 +261,16 @@ class Pipeline:
         stop = threading.Event()
         reader = None if inline else threading.Thread(target=_decode, args=(source, q, stop, cfg.max_frames),
                                                       name="relvis-decode")
-        items = _inline(source, cfg.max_frames) if inline else _queued(q)
+        items = _inline(source, cfg.max_frames) if inline else _queued(q, self._signals.check)
         t_start = time.perf_counter()
         progress = cfg.progress if cfg.progress is not None else sys.stderr.isatty()
         total = s.source.get("frame_count")
         if cfg.max_frames is not None and total:
             total = min(total, cfg.max_frames)
-        run = _Run(axes=axes, aligner=aligner, source=s.source)
+        # CPU: the decode thread keeps one core busy, so the stage's bands take the others (measured on 2 cores:
+        # 114 frames/s with one band against 82 with two competing with the decoder)
+        threads = max(1, cpu_threads() - 1) if self.device.is_cpu and not inline else None
+        run = self._state = _Run(axes=axes, aligner=aligner, source=s.source, threads=threads)
         if reader is not None:
             reader.start()
         try:
@@ -275,8 +290,7 @@ class Pipeline:
             if ended_early:
                 s.stopped, s.error = "truncated", str(ended_early)
         except KeyboardInterrupt as e:
-            s.interrupted = True
-            s.stopped = "terminated" if isinstance(e, Terminated) else "interrupted"
+            s.interrupted, s.stopped = True, _stopped(e)
         except RelvisError as e:
             s.stopped, s.error = "error", str(e)
         except BaseException as e:
@@ -305,7 +319,9 @@ class Pipeline:
 
     def _close(self, run: _Run) -> None:
         if run.writer is not None:
-            name = run.writer.close()
+            # finished now, under its final name together with the other outputs (_write_summary): a run killed
+            # outright in between (plots take a while) leaves the earlier run's files as they were
+            name = run.writer.close(commit=False)
             if name:
                 run.written.add(name)
             # the frames of the run are the rows on disk, whichever instruction an interrupt arrived at
@@ -322,7 +338,7 @@ class Pipeline:
             shape, cfg.k, n_maps=len(run.axes), delta=cfg.delta, zero=cfg.zero, out_of_range=cfg.out_of_range,
             display=cfg.display, order=order if shape[2] >= 3 else "bgr",
             fast_threshold=cfg.fast_threshold if "fast" in cfg.features else None, batch=cfg.batch,
-            keep_first=_DENSITY_FRAMES if density else 0, view=cfg.plots, device=self.device)
+            keep_first=_DENSITY_FRAMES if density else 0, view=cfg.plots, threads=run.threads, device=self.device)
         run.shape = shape
         host = [f for f in cfg.features if f != "fast"]
         if host:
@@ -378,6 +394,7 @@ class Pipeline:
         host_work = bool([f for f in cfg.features if f != "fast"]) or cfg.correspondence
         vals = np.zeros(len(axes))
         for ts, frame in items:
+            self._signals.check()  # a frame boundary: a safe point to stop at
             ts = int(ts)
             if run.stage is None:
                 self._stage(frame.shape, run, order)
@@ -453,16 +470,19 @@ class Pipeline:
     def _finish(self, run: _Run):
         cfg, s = self.config, self.summary
         out = cfg.out
-        written = set(run.written)
+        written = self._written = set(run.written)
+        stop = None
         if cfg.plots and s.frames and run.stage is not None:
             try:
+                self._signals.check()
                 from .plot import feature_plots, stream_plots
 
                 snap = run.stage.snapshot_arrays()
                 if snap is not None:
                     snap["corr"] = run.snap_corr
                     snap["index"] += 1
-                written.update(stream_plots(out, s, snap))
+                written.update(stream_plots(out, s, snap, records=run.writer.finished_path if run.writer else None))
+                self._signals.check()
                 if cfg.features or cfg.correspondence:
                     density = None
                     first = run.stage.first_frames()
@@ -479,24 +499,38 @@ class Pipeline:
                     written.update(feature_plots(out, density, run.snap_corr or run.last_corr))
             except ImportError as e:
                 s.warnings.append(f"plots skipped: {e}")
+            except KeyboardInterrupt as e:  # stopped while plotting: the plots done so far, and a true summary
+                stop = e
+                s.interrupted, s.stopped = True, _stopped(e)
         self._write_summary(written)
+        if stop is not None:
+            raise stop
 
     def _write_summary(self, written: set) -> None:
         """``summary.json`` (atomically), listing the outputs of this run; a previous run's outputs that this run
-        did not write again are removed, so the folder never mixes two runs."""
+        did not write again are removed, so the folder never mixes two runs. The summary is written first under its
+        ``.partial`` name, then ``frames.parquet`` and the summary take their final names one right after the other:
+        a run killed outright leaves the earlier run's pair or this run's, not one of each (but for the microseconds
+        between two renames)."""
         s, out = self.summary, self.config.out
-        for name in OUTPUTS:
-            if name not in written and name != "summary.json":
-                _remove(os.path.join(out, name))
-        for name in os.listdir(out) if os.path.isdir(out) else ():
-            if name.endswith(".partial"):
-                _remove(os.path.join(out, name))
-        s.outputs = sorted(n for n in written | {"summary.json"} if n == "summary.json" or
+        writer = self._state.writer if self._state is not None else None
+        pending = writer.finished_path if writer is not None else None  # this run's records, not yet in place
+        staged = {os.path.basename(writer.path)} if pending is not None and pending != writer.path else set()
+        s.outputs = sorted(n for n in written | {"summary.json"} if n == "summary.json" or n in staged or
                            os.path.exists(os.path.join(out, n)))
         s.versions = versions()
         tmp = os.path.join(out, "summary.json.partial")
         with open(tmp, "w") as f:
             json.dump(asdict(s), f, indent=2, default=_json_default)
+        for name in OUTPUTS:
+            if name not in written and name != "summary.json":
+                _remove(os.path.join(out, name))
+        keep = {tmp, pending}
+        for name in os.listdir(out) if os.path.isdir(out) else ():
+            if name.endswith(".partial") and os.path.join(out, name) not in keep:
+                _remove(os.path.join(out, name))
+        if writer is not None:
+            writer.commit()
         os.replace(tmp, os.path.join(out, "summary.json"))
 
 
@@ -507,6 +541,8 @@ class _Run:
     axes: list
     aligner: StreamAligner | None
     source: dict
+    #: CPU threads of the stage (None: relvis_warp.cpu_threads())
+    threads: int | None = None
     writer: RecordWriter | None = None
     written: set = field(default_factory=set)
     stage: FrameStream | None = None
@@ -536,10 +572,16 @@ def _decode(source, q: queue.Queue, stop: threading.Event, max_frames):
         _put(q, stop, _END)
 
 
-def _queued(q: queue.Queue):
-    """The decode thread's items, in order; an exception it caught is raised here."""
+def _queued(q: queue.Queue, check=None):
+    """The decode thread's items, in order; an exception it caught is raised here. ``check`` runs at every frame and
+    while waiting (a deferred signal is raised from here)."""
     while True:
-        item = q.get()
+        if check is not None:
+            check()
+        try:
+            item = q.get(timeout=0.1)
+        except queue.Empty:
+            continue
         if item is _END:
             return
         if isinstance(item, BaseException):
@@ -605,6 +647,51 @@ LOCK = ".relvis.lock"
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread by the CLI's handler: a run stops as on Ctrl-C (flushed, closed)."""
+
+
+def _stopped(e: KeyboardInterrupt) -> str:
+    return "terminated" if isinstance(e, Terminated) else "interrupted"
+
+
+def _signal_error(signum: int) -> KeyboardInterrupt:
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+class _DeferredSignals:
+    """SIGINT and SIGTERM during a run, from the main thread: recorded, and raised (as KeyboardInterrupt /
+    :class:`Terminated`) by the run at its next safe point (:meth:`check`: a frame boundary, a wait for the decoder,
+    between plots, the end). So no finalizer, kernel launch or file write is ever cut in the middle, and every
+    output is complete under its final name. A second SIGINT raises at once. Off the main thread (an embedding
+    application's worker) Python runs no signal handler: nothing is installed."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = {n: signal.getsignal(n) for n in (signal.SIGINT, signal.SIGTERM)}
+            for n in self._old:
+                signal.signal(n, self._record)
+        return self
+
+    def _record(self, signum, frame):
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # a second Ctrl-C: now
+        if self.signum is None:
+            self.signum = signum
+
+    def check(self) -> None:
+        """Raise the recorded signal's exception, if any (once)."""
+        if self.signum is not None and not getattr(self, "_raised", False):
+            self._raised = True
+            raise _signal_error(self.signum)
+
+    def __exit__(self, *exc):
+        for n, h in self._old.items():
+            signal.signal(n, h)
+        self._old = {}
+        return False
 
 
 def versions() -> dict:

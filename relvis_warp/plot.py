@@ -167,29 +167,34 @@ def _save(canvas, fig, out: str, name: str) -> None:
 _CHANNEL_COLORS = {"b": "#1f5fa8", "g": "#2a8a3e", "r": "#c8321e", "a": "#555555", "gray": "#222222"}
 
 
-def _read_records(out: str) -> dict[str, np.ndarray]:
-    """The per-frame records of a run (``frames.parquet``, else ``frames.csv``) as columns."""
-    pq_path = os.path.join(out, "frames.parquet")
-    if os.path.exists(pq_path):
+def _read_records(out: str, path: str | None = None) -> dict[str, np.ndarray]:
+    """The per-frame records of a run as columns: ``path`` (Parquet or CSV by its name), else ``frames.parquet``,
+    else ``frames.csv`` in ``out``."""
+    if path is None:
+        path = os.path.join(out, "frames.parquet")
+        if not os.path.exists(path):
+            path = os.path.join(out, "frames.csv")
+    if ".parquet" in os.path.basename(path):
         import pyarrow.parquet as pq
 
-        t = pq.read_table(pq_path)
+        t = pq.read_table(path)
         return {n: t.column(n).to_numpy(zero_copy_only=False) for n in t.column_names}
     import csv
 
-    with open(os.path.join(out, "frames.csv"), newline="") as f:
+    with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     return {k: np.array([float(r[k]) if r[k] not in ("True", "False") else r[k] == "True" for r in rows])
             for k in (rows[0] if rows else {})}
 
 
-def stream_plots(out: str, summary, snap: dict | None) -> list[str]:
+def stream_plots(out: str, summary, snap: dict | None, records: str | None = None) -> list[str]:
     """The PNGs of a pipeline run: histogram peaks and lambda over time, and one frame's N_k view and sensor maps.
 
-    Returns the file names written into ``out``.
+    ``records``: the run's records file (default ``frames.parquet`` / ``frames.csv`` in ``out``). Returns the file
+    names written into ``out``.
     """
     Figure, FigureCanvasAgg, _ = _mpl()
-    cols = _read_records(out)
+    cols = _read_records(out, records)
     written = []
     if cols:
         frame = cols["frame"]

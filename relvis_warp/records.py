@@ -119,6 +119,7 @@ class RecordWriter:
         name = "frames.parquet" if self.parquet else "frames.csv"
         self.path = os.path.join(out, name)
         self.partial = self.path + ".partial"
+        self._closed = self._committed = False
         _drop(self.partial)
         self._writer = None
         self._fh = None
@@ -166,19 +167,28 @@ class RecordWriter:
         self._buf, self._buffered = [], 0
 
     def rows_on_disk(self) -> int:
-        """The rows in the final file (after :meth:`close`; 0 if there is none): read from the file itself."""
-        if not os.path.exists(self.path) or self._writer is not None or self._fh is not None:
+        """The rows in the finished file (after :meth:`close`, committed or not; 0 if there is none): read from the
+        file itself."""
+        path = self.path if self._committed else self.partial
+        if not os.path.exists(path) or self._writer is not None or self._fh is not None:
             return 0
         if self.parquet:
             import pyarrow.parquet as pq
 
-            return int(pq.read_metadata(self.path).num_rows)
-        with open(self.path, newline="") as f:
+            return int(pq.read_metadata(path).num_rows)
+        with open(path, newline="") as f:
             return max(sum(1 for _ in f) - 1, 0)
 
-    def close(self) -> str | None:
-        """Finish the file and give it its final name; returns the final file name (None if nothing was written:
-        then no file is left)."""
+    @property
+    def finished_path(self) -> str | None:
+        """Where the finished file is now (its ``.partial`` name until :meth:`commit`), None if there is none."""
+        path = self.path if self._committed else self.partial
+        return path if self._closed and os.path.exists(path) else None
+
+    def close(self, commit: bool = True) -> str | None:
+        """Finish the file; with ``commit`` give it its final name now (else at :meth:`commit`, so that a run can put
+        all its outputs in place together). Returns the final file name (None if nothing was written: then no file
+        is left)."""
         if self._writer is not None:
             self._flush_groups()
             self._writer.close()
@@ -186,13 +196,21 @@ class RecordWriter:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
-        if not os.path.exists(self.partial):
+        self._closed = True
+        if not os.path.exists(self.partial) and not self._committed:
             return None
         if self.rows == 0:
             _drop(self.partial)
             return None
-        os.replace(self.partial, self.path)
+        if commit:
+            self.commit()
         return os.path.basename(self.path)
+
+    def commit(self) -> None:
+        """Give the finished file its final name (after ``close(commit=False)``; once)."""
+        if self._closed and not self._committed and os.path.exists(self.partial):
+            os.replace(self.partial, self.path)
+            self._committed = True
 
 
 def _plain(v):

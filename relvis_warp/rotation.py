@@ -59,7 +59,7 @@ def plane_rotation(plane: str, angle, *, out=None, device=None):
     call = Call(device, {"angle": (angle, ())})
     res = call.output((4, 4), out=out)
     T = wp_scalar(call.dtype)
-    call.launch(_kern(call).plane_rotation, [call.view("angle"), a, b, T(s), res.view])
+    call.launch(_kern(call).plane_rotation, [call.view("angle"), a, b, T(s), res.view], bands=True)
     return res.result()
 
 
@@ -80,7 +80,7 @@ def rotation4d(psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None)
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
     call = Call(device, {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
     res = call.output((4, 4), out=out)
-    call.launch(_kern(call).rotation4d, [call.view(n) for n in _ANG] + [res.view])
+    call.launch(_kern(call).rotation4d, [call.view(n) for n in _ANG] + [res.view], bands=True)
     return res.result()
 
 
@@ -123,7 +123,7 @@ def temporal_angles(psi, theta, phi, beta, *, check: bool = True, device=None):
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
     res = call.output((3,))
-    call.launch(_kern(call).temporal_angles, [call.view(n) for n in _PTP] + [call.view("beta"), res.view])
+    call.launch(_kern(call).temporal_angles, [call.view(n) for n in _PTP] + [call.view("beta"), res.view], bands=True)
     return res.result()
 
 
@@ -136,7 +136,8 @@ def rotation4d_factored(psi, theta, phi, beta, *, check: bool = True, out=None, 
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
     res = call.output((4, 4), out=out)
-    call.launch(_kern(call).rotation4d_factored, [call.view(n) for n in _PTP] + [call.view("beta"), res.view])
+    call.launch(_kern(call).rotation4d_factored, [call.view(n) for n in _PTP] + [call.view("beta"), res.view],
+                bands=True)
     return res.result()
 
 
@@ -148,7 +149,8 @@ def rotation4d_small_angle(psi, theta, phi, beta, *, check: bool = True, out=Non
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
     res = call.output((4, 4), out=out)
-    call.launch(_kern(call).rotation4d_small_angle, [call.view(n) for n in _PTP] + [call.view("beta"), res.view])
+    call.launch(_kern(call).rotation4d_small_angle, [call.view(n) for n in _PTP] + [call.view("beta"), res.view],
+                bands=True)
     return res.result()
 
 
@@ -182,7 +184,7 @@ def temporal_factor(beta, *, inverse: bool = False, check: bool = True, out=None
     call = Call(device, {"beta": (beta, (3,))})
     _check(call, "beta", check)
     res = call.output((), out=out)
-    call.launch(_kern(call).temporal_factor, [call.view("beta"), int(inverse), res.view])
+    call.launch(_kern(call).temporal_factor, [call.view("beta"), int(inverse), res.view], bands=True)
     return res.result()
 
 
@@ -200,11 +202,11 @@ def translation4d(T, beta, *, matrix: bool = False, check: bool = True, out=None
     call = Call(device, {"T": (T, (3,)), "beta": (beta, (3,))})
     _check(call, "beta", check)
     res = call.output((4,), out=out)
-    call.launch(_kern(call).translation4d, [call.view("T"), call.view("beta"), res.view])
+    call.launch(_kern(call).translation4d, [call.view("T"), call.view("beta"), res.view], bands=True)
     if not matrix:
         return res.result()
     mat = call.output((3, 3), name="matrix")
-    call.launch(_kern(call).translation4d_matrix, [call.view("T"), call.view("beta"), mat.view])
+    call.launch(_kern(call).translation4d_matrix, [call.view("T"), call.view("beta"), mat.view], bands=True)
     return res.result(), mat.result()
 
 
@@ -219,7 +221,7 @@ def dof_four_vector(psi, theta, phi, T, beta, *, check: bool = True, out=None, d
     _check(call, "beta", check)
     res = call.output((5, 5), out=out)
     views = [call.view(n) for n in (*_PTP, "T", "beta")]
-    call.launch(_kern(call).dof_four_vector, [*views, res.view])
+    call.launch(_kern(call).dof_four_vector, [*views, res.view], bands=True)
     return res.result()
 
 

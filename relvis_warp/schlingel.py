@@ -104,7 +104,7 @@ def schlingel_project(points, form: str = "unrestricted", *, out=None, device=No
     code = _form_code(form)
     call = Call(device, {"points": (points, (4,))})
     res = call.output((6, 2), out=out)
-    call.launch(_kern(call).project, [call.view("points"), code, res.view])
+    call.launch(_kern(call).project, [call.view("points"), code, res.view], bands=True)
     return res.result()
 
 
@@ -124,7 +124,7 @@ def schlingel_plane(points, plane: str, form: str = "unrestricted", *, out=None,
     code = _form_code(form)
     call = Call(device, {"points": (points, (4,))})
     res = call.output((2,), out=out)
-    call.launch(_kern(call).plane, [call.view("points"), a, b, code, res.view])
+    call.launch(_kern(call).plane, [call.view("points"), a, b, code, res.view], bands=True)
     return res.result()
 
 
@@ -151,7 +151,7 @@ def schlingel_membership(points, *, atol: float = 0.0, out=None, device=None):
     call = Call(device, {"points": (points, (4,))})
     res = call.output((), dtype=np.uint8, out=out)
     T = wp_scalar(call.dtype)
-    call.launch(_kern(call).membership, [call.view("points"), T(atol), res.view])
+    call.launch(_kern(call).membership, [call.view("points"), T(atol), res.view], bands=True)
     return res.result()
 
 
@@ -171,7 +171,7 @@ def schlingel_dominant(points, *, out=None, device=None):
     """
     call = Call(device, {"points": (points, (4,))})
     res = call.output((), dtype=np.int32, out=out)
-    call.launch(_kern(call).dominant, [call.view("points"), res.view])
+    call.launch(_kern(call).dominant, [call.view("points"), res.view], bands=True)
     return res.result()
 
 

@@ -88,6 +88,8 @@ class FrameStream:
         view: write N_k's uint8 view each frame (always on with FAST, which detects on it); needed for
             :meth:`snapshot`.
         graph: replay the step as a CUDA graph (default: True on CUDA; ignored on the CPU).
+        threads: CPU only: the row bands of the pass and of FAST run side by side (default
+            :func:`relvis_warp.cpu_threads`).
         device: where the stage runs (default :func:`relvis_warp.default_device`).
     Raises:
         ValueError, TypeError: a bad setting, naming it.
@@ -96,7 +98,7 @@ class FrameStream:
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, delta: float = 128.0, zero: str = "previous",
                  out_of_range: str = "zero", display: str = "saturate", order: str = "bgr",
                  fast_threshold: int | None = None, batch: int = 32, keep_first: int = 0, view: bool = False,
-                 graph: bool | None = None, device=None):
+                 graph: bool | None = None, threads: int | None = None, device=None):
         shape = tuple(int(s) for s in shape)
         if len(shape) == 2:
             shape = shape + (1,)
@@ -114,15 +116,15 @@ class FrameStream:
         self.fast_threshold = fast_threshold
         self.pass_ = FramePass(shape, k, n_maps=n_maps, delta=delta, zero=zero, out_of_range=out_of_range,
                                display=display, order=order if shape[2] >= 3 else "bgr", write_view=view or self.fast,
-                               device=d)
+                               threads=threads, device=d)
         fp = self.pass_
         self.k, self.n_maps = fp.k, fp.n_maps
         self.n, self.npix = fp.n, fp.npix
         m, mm, c, B = fp.n_maps, max(fp.n_maps, 1), shape[2], self.batch
         self._m, self._c = m, c
         if self.fast:
-            self._fast = FastDetector(shape, fast_threshold, True, device=d)
-            self._fast_n = FastDetector(shape, fast_threshold, True, device=d)
+            self._fast = FastDetector(shape, fast_threshold, True, threads=threads, device=d)
+            self._fast_n = FastDetector(shape, fast_threshold, True, threads=threads, device=d)
             found = (self._fast.found, self._fast_n.found)
         else:
             found = (wp.empty(0, dtype=wp.int32, device=d),) * 2

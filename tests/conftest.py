@@ -151,3 +151,14 @@ def poison(shape, dtype):
 def tol(dtype):
     """Per-dtype tolerances (rtol, atol) for float kernels against float64 references."""
     return {np.float32: (2e-5, 2e-5), np.float64: (1e-12, 1e-12)}[np.dtype(dtype).type]
+
+
+@pytest.fixture(params=[1, 2, 7], ids=lambda n: f"threads{n}")
+def cpu_threads(request):
+    """Run a test with 1, 2 and 7 CPU threads (7 divides no test's row count): results must not change."""
+    from relvis_warp import _threads
+
+    old = _threads.cpu_threads()
+    _threads.set_cpu_threads(request.param)
+    yield request.param
+    _threads.set_cpu_threads(old)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from relvis_warp import bench
+from relvis_warp import bench, cpu_threads
 
 FAST = bench._fast_usable(bench._fast_module())
 
@@ -73,7 +73,7 @@ def test_quick_run_rows(quick):
         assert r["pct_of_ceiling"] == pytest.approx(100 * r["gbps"] / r["ceiling_gbps"])
         if r["kernel"].startswith("ceiling"):
             continue
-        assert r["threads"] == "single-threaded"  # Warp's CPU backend: one thread per launch
+        assert r["threads"] == f"{cpu_threads()} CPU threads (row bands)"  # Warp CPU launches in row bands
         assert r["baseline"] and r["baseline_device"] == "cpu" and r["baseline_threads"]
         assert _finite_pos(r["baseline_seconds"]) and _finite_pos(r["ratio"])
         assert r["ratio"] == pytest.approx(r["baseline_seconds"] / r["seconds"])

@@ -12,8 +12,10 @@ import re
 
 import numpy as np
 import pytest
+import test_lorentz
 import warp as wp
 from conftest import DATA, poison, tol
+from test_lorentz import one_thread
 
 import relvis_warp as rv
 from relvis_warp import camera as cam
@@ -499,3 +501,58 @@ def test_warp_in_warp_out(device, rng):
     fx = wp.array(np.array([1000.0, 1200.0], np.float32), device=device)
     Kp = cam.intrinsics_from_pixels(fx, 1000.0, 320.0, 240.0)
     assert isinstance(Kp, wp.array) and Kp.shape == (2, 3, 3) and Kp.dtype == wp.float32
+
+
+# -- CPU bands (relvis_warp._arrays.launch_bands) -----------------------------------------------------------------
+
+band_min = test_lorentz.band_min  # the band-size fixture (thread counts: conftest's cpu_threads)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("n", [1, 13, 1001, 40961])
+def test_project_points_bands_bit_identical(cpu_threads, band_min, dtype, rng, n):
+    M, X = _scene(rng, n, dtype)
+    w = rng.uniform(0.2, 3.0, n) * rng.choice([-1.0, 1.0], n)
+    Xh = np.concatenate([X.astype(np.float64) * w[:, None], w[:, None]], -1).astype(dtype)
+    for pts in (X, Xh):
+        want = one_thread(lambda pts=pts: cam.project_points(M, pts, return_valid=True, device="cpu"))
+        out = poison((n, 2), dtype)
+        uv, valid = cam.project_points(M, pts, return_valid=True, out=out, device="cpu")
+        assert uv is out
+        np.testing.assert_array_equal(uv, want[0])
+        np.testing.assert_array_equal(valid, want[1])
+        ref, ok, scale = ref_project(M, pts)
+        np.testing.assert_array_equal(valid, ok)
+        close(uv[ok == 1], ref[ok == 1], scale[ok == 1] + tol(dtype)[1], dtype, "uv")
+    # per-point matrices (a batch of 3 x 5 projections) broadcast over the rows
+    M4 = rv.projection4d(random_K(rng, (3, 1)).astype(dtype), *_dof_args(rng, (3, 1), dtype), device="cpu")
+    chi = rng.normal(size=(3, n, 4)).astype(dtype) + np.array([0, 0, 0, 10], dtype)
+    np.testing.assert_array_equal(cam.project_points(M4, chi, device="cpu"),
+                                  one_thread(lambda: cam.project_points(M4, chi, device="cpu")))
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("batch", [(13,), (3, 301), (40961,)], ids=lambda s: "x".join(map(str, s)))
+def test_camera_kernels_bands_bit_identical(cpu_threads, band_min, dtype, rng, batch):
+    K = random_K(rng, batch).astype(dtype)
+    R = random_rotations(rng, batch).astype(dtype)
+    s = rng.normal(size=batch + (4,)).astype(dtype)
+    T = rng.uniform(-2, 2, batch + (3,)).astype(dtype)
+    F, px, py = (rng.uniform(a, b, batch).astype(dtype) for a, b in ((1e-3, 1e-2), (1e-6, 5e-6), (1e-6, 5e-6)))
+    calls = {
+        "sensor_projection": lambda: cam.sensor_projection(K, s, R, device="cpu"),
+        "sensor_projection_one_K": lambda: cam.sensor_projection(K.reshape(-1, 3, 3)[0], s, device="cpu"),
+        "intrinsics": lambda: cam.intrinsics(F, px, py, 320.0, 240.0, 0.5, device="cpu"),
+        "intrinsics_pixels": lambda: cam.intrinsics_from_pixels(F * 1e5, F * 1e5, 320.0, 240.0, device="cpu"),
+        "projection": lambda: cam.projection(K, R, T, device="cpu"),
+        "projection4d": lambda: cam.projection4d(K, *_dof_args(np.random.default_rng(1), batch, dtype),
+                                                 time_row=True, device="cpu"),
+    }
+    for name, fn in calls.items():
+        np.testing.assert_array_equal(fn(), one_thread(fn), err_msg=name)
+    got = calls["sensor_projection"]()
+    K64, R64, s64 = (a.astype(np.float64) for a in (K, R, s))
+    want = np.concatenate([s64[..., :1], np.einsum("...ij,...j->...i", K64 @ R64, s64[..., 1:])], -1)
+    scale = np.concatenate([np.abs(s64[..., :1]), np.einsum("...ij,...j->...i", np.abs(K64) @ np.abs(R64),
+                                                            np.abs(s64[..., 1:]))], -1) + tol(dtype)[1]
+    close(got, want, scale, dtype, "K . chi_s")

@@ -1,4 +1,9 @@
-"""FAST-9 against OpenCV's cv2.FastFeatureDetector (TYPE_9_16): the same keypoints, positions and responses."""
+"""FAST-9 against OpenCV's cv2.FastFeatureDetector (TYPE_9_16): the same keypoints, positions and responses.
+
+Two oracles besides OpenCV: an independent NumPy form of the definition, and the CUDA plan's kernels run on the CPU
+backend (``_path="tiled"``, unchanged by the CPU plan, so they give today's results). The CPU plan (row chunks on
+the package's thread pool, see ``relvis_warp.kernels.fast``) must equal both for 1, 2 and 7 threads, bit for bit.
+"""
 
 import os
 
@@ -7,6 +12,7 @@ import pytest
 import warp as wp
 from conftest import DATA
 
+from relvis_warp import _threads
 from relvis_warp.errors import RelvisWarning
 from relvis_warp.fast import FastDetector, default_capacity, fast
 
@@ -146,7 +152,7 @@ def test_opposite_polarities(device, rng):
     assert (kps[:, 1] < 20).any() and (kps[:, 1] > 20).any()
 
 
-@pytest.mark.parametrize("plan", ["rows", "tiled"])
+@pytest.mark.parametrize("plan", ["bands", "tiled"])
 def test_both_launch_plans(rng, plan):
     # the CUDA plan (per-pixel score, block-per-row counts, block scan, block-per-row write) also runs on the CPU
     # backend (one lane per block), so the kernels CUDA uses are checked here on every machine
@@ -320,3 +326,223 @@ def test_bad_input(device):
         det.detect(np.zeros((20, 20, 3), np.uint8))
     with pytest.raises(TypeError, match="frame"):
         det.detect(np.zeros((20, 20), np.float64))
+
+
+# -- the CPU plan: row chunks on the thread pool ------------------------------------------------------------------
+
+THREADS = [1, 2, 7]  # 7 threads (28 chunks of rows) divide none of the interior row counts below
+
+
+@pytest.fixture(params=THREADS, ids=[f"threads{n}" for n in THREADS])
+def fast_threads(request):
+    """The package's CPU thread count for the test (FastDetector reads it when made), restored afterwards."""
+    old = _threads.cpu_threads()
+    _threads.set_cpu_threads(request.param)
+    yield request.param
+    _threads.set_cpu_threads(old)
+
+
+def tiled(img, t, nonmax, **kw):
+    """Keypoints, found count and corner map of the CUDA plan's kernels on the CPU (today's results)."""
+    det = FastDetector(img.shape, t, nonmax, device="cpu", _path="tiled", **kw)
+    det.detect(img)
+    kps, found = det.to_numpy()
+    return kps, found, det.corners.numpy()
+
+
+def check_bands(det, img, t, nonmax, frame=None):
+    """``det`` (the CPU plan) on ``img`` (or ``frame``, the same pixels in another container) equals OpenCV and the
+    tiled plan: keypoints, counts and the corner map."""
+    det.detect(img if frame is None else frame)
+    kps, found = det.to_numpy()
+    want = cv_fast(img, t, nonmax)
+    np.testing.assert_array_equal(kps, want)
+    ref_kps, ref_found, ref_code = tiled(img, t, nonmax)
+    np.testing.assert_array_equal(kps, ref_kps)
+    assert found == ref_found == len(want)
+    np.testing.assert_array_equal(det.corners.numpy(), ref_code)
+    return kps
+
+
+@pytest.mark.requires_cpu
+def test_bands_smoke(fast_threads):
+    det = FastDetector((64, 90), 20, device="cpu")
+    assert det._path == "bands" and det.threads == fast_threads
+    kps, count = det.detect(np.zeros((64, 90), np.uint8))
+    assert kps.shape == (det.capacity, 3) and count.shape == (1,) and det.counts() == (0, 0)
+    assert FastDetector((64, 90), device="cpu", threads=3).threads == 3  # the keyword wins over the setting
+    _threads.set_cpu_threads(fast_threads % 7 + 1)
+    assert det.threads == fast_threads  # read when the detector was made
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("shape", [(37, 53), (61, 67), (98, 131), (128, 200), (203, 333)],
+                         ids=lambda s: f"{s[0]}x{s[1]}")
+@pytest.mark.parametrize("kind", ["smooth_noise", "checker_noise", "rectangles", "noise"])
+def test_bands_match_opencv_and_tiled(fast_threads, rng, kind, shape):
+    # widths that are no multiple of 8 (the last word of a row overlaps the one before), row counts no thread
+    # count divides (chunk borders everywhere), both polarities, suppression across chunk borders
+    img = make(kind, shape, rng)
+    for t in (0, 10, 20, 40):
+        for nonmax in (True, False):
+            check_bands(FastDetector(shape, t, nonmax, device="cpu"), img, t, nonmax)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("shape", [(1, 1), (2, 200), (6, 6), (6, 40), (40, 6), (7, 7), (7, 8), (8, 7), (7, 13),
+                                   (13, 7), (9, 13), (13, 14), (14, 15), (8, 22), (21, 21), (10, 70), (70, 10)],
+                         ids=lambda s: f"{s[0]}x{s[1]}")
+def test_bands_tiny_and_thin(fast_threads, rng, shape):
+    # below 7 x 7 nothing is tested (all zero); rows shorter than a word (W - 6 < 8) load byte by byte
+    for kind in ("noise", "checker_noise"):
+        img = make(kind, shape, rng)
+        for t in (0, 10):
+            for nonmax in (True, False):
+                det = FastDetector(shape, t, nonmax, device="cpu")
+                kps = check_bands(det, img, t, nonmax)
+                if min(shape) < 7:
+                    assert len(kps) == 0 and not det.corners.numpy().any()
+
+
+@pytest.mark.requires_cpu
+def test_bands_flat_after_texture(fast_threads, rng):
+    # one detector, reused: a flat frame after a textured one leaves no corner of it in the map or the keypoints
+    shape = (150, 203)
+    det = FastDetector(shape, 10, True, device="cpu")
+    tex = make("checker_noise", shape, rng)
+    for img in (tex, np.full(shape, 200, np.uint8), np.zeros(shape, np.uint8), np.full(shape, 255, np.uint8), tex):
+        kps = check_bands(det, img, 10, True)
+        if img is not tex:
+            assert len(kps) == 0 and not det.corners.numpy().any()
+
+
+@pytest.mark.requires_cpu
+def test_bands_all_corners(fast_threads):
+    # dense corners: dots every 4 pixels (every dot a corner; closer, none) and noise at t = 0 (most pixels
+    # corners): all of them, in order, with and without suppression
+    noise = np.random.default_rng(5).integers(0, 256, (71, 93), dtype=np.uint8)
+    for step in (2, 3, 4):
+        dots = np.zeros((71, 93), np.uint8)
+        dots[::step, ::step] = 250
+        for nonmax in (True, False):
+            kps = check_bands(FastDetector(dots.shape, 10, nonmax, device="cpu"), dots, 10, nonmax)
+            assert len(kps) > 0 or step < 4  # (closer dots put others on a dot's circle: no corner)
+    for t in (0, 1):
+        for nonmax in (True, False):
+            kps = check_bands(FastDetector(noise.shape, t, nonmax, device="cpu"), noise, t, nonmax)
+            if not nonmax:
+                assert len(kps) > 0.3 * 65 * 87
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("channels", [3, 4])
+def test_bands_colour(fast_threads, rng, channels):
+    img = rng.integers(0, 256, (97, 131, channels), dtype=np.uint8)
+    img[..., :3] = cv2.GaussianBlur(img[..., :3], (5, 5), 1.0)
+    det = FastDetector(img.shape, 20, True, device="cpu")
+    det.detect(img)
+    np.testing.assert_array_equal(det._gray.numpy().reshape(97, 131), cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY))
+    for t in (10, 20):
+        for nonmax in (True, False):
+            det = FastDetector(img.shape, t, nonmax, device="cpu")
+            det.detect(wp.array(img, dtype=wp.uint8, device="cpu"))
+            np.testing.assert_array_equal(det.to_numpy()[0], cv_fast(img, t, nonmax))
+            np.testing.assert_array_equal(fast(img, t, nonmax, device="cpu")[0], cv_fast(img, t, nonmax))
+
+
+@pytest.mark.requires_cpu
+def test_bands_capacity_overflow(fast_threads, rng):
+    img = make("checker_noise", (83, 101), rng)
+    for nonmax in (True, False):
+        want = cv_fast(img, 10, nonmax)
+        for k in (1, len(want) // 3, len(want) - 1, len(want)):  # cut inside a row, inside a chunk, at the end
+            det = FastDetector(img.shape, 10, nonmax, max_keypoints=k, device="cpu")
+            det.detect(img)
+            assert det.counts() == (k, len(want))
+            if k < len(want):
+                with pytest.warns(RelvisWarning, match="max_keypoints"):
+                    kps, found = det.to_numpy()
+            else:
+                kps, found = det.to_numpy()
+            np.testing.assert_array_equal(kps, want[:k])  # the first k in row-major order
+            assert found == len(want)
+
+
+@pytest.mark.requires_cpu
+def test_bands_frames_and_buffers(fast_threads, rng):
+    # the recorded launches follow the frame buffer: new arrays, the same array rewritten in place, and many frames
+    # in a row (the chunk claims count on across frames)
+    shape = (77, 85)
+    frames = [make(kind, shape, rng) for kind in ("smooth_noise", "checker_noise", "rectangles")]
+    det = FastDetector(shape, 20, True, device="cpu")
+    buf = wp.zeros(shape, dtype=wp.uint8, device="cpu")
+    for i in range(12):
+        img = frames[i % 3]
+        if i % 2:
+            buf.assign(img)
+            check_bands(det, img, 20, True, frame=buf)
+        else:
+            check_bands(det, img, 20, True)
+
+
+@pytest.mark.requires_cpu
+def test_bands_recover_after_interrupted_detect(rng):
+    # a detect that stopped part-way (an exception between launches) leaves the chunk claims, the corner map and the
+    # bit masks mid-frame: the next detect starts from a clean state
+    img = make("checker_noise", (64, 64), rng)
+    det = FastDetector(img.shape, 10, True, device="cpu", threads=2)
+    det.detect(make("noise", (64, 64), rng))
+    det._sync.assign(np.array([12345, 0], np.int64))
+    det._code.fill_(7)
+    det._bits.fill_(0xFF)
+    det._pending = True
+    check_bands(det, img, 10, True)
+
+
+@pytest.mark.requires_cpu
+def test_bands_thread_counts_agree(rng):
+    # the same frame through 1 to 8 threads: every output identical, byte for byte
+    img = make("smooth_noise", (211, 157), rng)
+    ref = None
+    for n in range(1, 9):
+        det = FastDetector(img.shape, 15, True, device="cpu", threads=n, opencv_scores=False)
+        det.detect(img)
+        out = (det.to_numpy()[0], det.corners.numpy(), det.counts())
+        if ref is None:
+            ref = out
+        np.testing.assert_array_equal(out[0], ref[0])
+        np.testing.assert_array_equal(out[1], ref[1])
+        assert out[2] == ref[2]
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.skipif(not os.path.exists(WALK), reason="no ../shared/data")
+def test_bands_phone_walk(fast_threads):
+    cap = cv2.VideoCapture(WALK)
+    frames = []
+    for _ in range(2):
+        ok, f = cap.read()
+        assert ok
+        frames.append(f)
+    cap.release()
+    gray = cv2.cvtColor(frames[0], cv2.COLOR_BGR2GRAY)
+    for t in (10, 20):
+        for nonmax in (True, False):
+            assert len(check_bands(FastDetector(gray.shape, t, nonmax, device="cpu"), gray, t, nonmax)) > 0
+    det = FastDetector(frames[1].shape, 20, True, device="cpu")  # colour, as FrameStream gives it
+    det.detect(frames[1])
+    np.testing.assert_array_equal(det.to_numpy()[0], cv_fast(frames[1], 20, True))
+
+
+def test_bands_bad_arguments():
+    for n in (0, -1):
+        with pytest.raises(ValueError, match="threads"):
+            FastDetector((20, 20), device="cpu", threads=n)
+    for n in (1.5, True, "2"):
+        with pytest.raises(TypeError, match="threads"):
+            FastDetector((20, 20), device="cpu", threads=n)
+    with pytest.raises(ValueError, match="_path"):
+        FastDetector((20, 20), device="cpu", _path="rows")
+    if wp.is_cuda_available():
+        with pytest.raises(ValueError, match="_path"):
+            FastDetector((20, 20), device="cuda:0", _path="bands")

@@ -364,3 +364,68 @@ def test_frame_pass_bad_input(device):
         fp.update(np.zeros((4, 5, 3), np.uint8), [1.0, 2.0, 3.0])
     with pytest.raises(TypeError, match="frame: expected a uint8 image"):
         fp.update(np.zeros((4, 5, 3), np.float32), [1.0, 2.0])
+
+
+# -- the CPU bands: any thread count, exactly ---------------------------------------------------------------------
+
+BAND_SIZES = [(13, 17, 3), (23, 37, 3), (20, 21, 4), (15, 29, 1), (61, 45, 3), (3, 1, 3)]
+
+
+@pytest.mark.parametrize("cfg", [(2, 7, False, True, "saturate"), (4, 3, True, True, "mean"), (1, 2, True, False,
+                                                                                                 "saturate")],
+                         ids=["k2_m7", "k4_m3_maps_mean", "k1_m2_maps"])
+@pytest.mark.parametrize("shape", BAND_SIZES, ids=lambda s: "x".join(map(str, s)))
+def test_bands_any_thread_count(rng, cpu_threads, shape, cfg):
+    """The CPU pass split in 1, 2 or 7 row bands (7 divides none of these heights; widths are not multiples of 8,
+    so groups of words cross rows and every band has a tail) equals the reference, counters included."""
+    k, m, wm, wv, mode = cfg
+    frames = _frames(rng, shape, 5)
+    samples = rng.normal(size=(5, m)) + 1.5
+    fp = F.FramePass(shape, k=k, n_maps=m, write_maps=wm, write_view=wv, display=mode, device="cpu")
+    assert len(fp._bands.launches) == min(cpu_threads, shape[0])
+    _run_and_compare(fp, frames, samples, k, mode)
+
+
+@pytest.mark.parametrize("case", ["decreasing", "uint32"])
+def test_bands_special_tables(rng, cpu_threads, case):
+    """Falling tables (the (G, min) joint histogram) and the uint32 accumulator, on every thread count."""
+    shape, k, kw = ((29, 19, 3), 3, dict(delta=0.3)) if case == "decreasing" else ((17, 23, 4), 300, {})
+    frames = _frames(rng, shape, 5)
+    samples = rng.normal(size=(5, 5)) + 1.5
+    for mode in ("saturate", "mean"):
+        fp = F.FramePass(shape, k=k, n_maps=5, write_maps=True, write_view=True, display=mode, device="cpu", **kw)
+        _run_and_compare(fp, frames, samples, k, mode, **kw)
+
+
+def test_bands_green_fallback_for_a_table_of_neither_kind(rng, cpu_threads):
+    """A table that is neither non-decreasing nor non-increasing (injected after _begin) is counted pixel by pixel
+    in the bands, next to a falling table (the (G, min) histogram) and rising ones."""
+    shape, m = (23, 37, 3), 6
+    frames = _frames(rng, shape, 2)
+    fp = F.FramePass(shape, 2, n_maps=m, write_maps=True, device="cpu")
+    fp.update(frames[0], np.linspace(1.0, 2.0, m))
+    lut = fp.lut.numpy()
+    lut[1] = rng.permutation(256)
+    lut[4] = 255 - lut[4]
+    fp._bands.set_param_at_index(0, wp.array(frames[1].ravel(), dtype=wp.uint8, device="cpu"))
+    fp._bound = (0, 0)
+    fp._bands.launch()
+    fp._joint_cmd.launch()
+    fp._end_cmd.launch()
+    maps = lut[:, frames[1]]
+    np.testing.assert_array_equal(fp.green.numpy()[:m], ref_green(maps, 1))
+    np.testing.assert_array_equal(fp.maps.numpy(), maps)
+    np.testing.assert_array_equal(fp.map_hist.numpy(), np.stack([bincounts(x) for x in maps]))
+
+
+def test_bands_thread_argument(rng):
+    """``threads=`` picks the band count (default: cpu_threads() when made); a bad count is refused by name."""
+    shape = (23, 37, 3)
+    frames = _frames(rng, shape, 3)
+    samples = rng.normal(size=(3, 2)) + 1.5
+    fp = F.FramePass(shape, 2, n_maps=2, threads=5, device="cpu")
+    assert len(fp._bands.launches) == 5
+    _run_and_compare(fp, frames, samples, 2, "saturate")
+    for bad, err in ((0, ValueError), (-1, ValueError), (2.0, TypeError), (True, TypeError)):
+        with pytest.raises(err, match="threads"):
+            F.FramePass(shape, 2, threads=bad, device="cpu")

@@ -347,3 +347,35 @@ def test_outputs_poisoned(device, rng):
         F.superimpose(fr, 3, out=np.zeros((7, 13), np.uint16), device=device)
     with pytest.raises(TypeError, match="out: expected dtype uint16"):
         F.superimpose(fr, 3, out=np.zeros(img.shape, np.uint32), device=device)
+
+
+# -- CPU row bands: any thread count, words and tails ---------------------------------------------------------------
+
+@pytest.mark.parametrize("shape", [(13, 17, 3), (23, 5, 4), (9, 37, 1), (2, 3, 3)], ids=lambda s: "x".join(map(str, s)))
+def test_cpu_bands_any_thread_count(rng, cpu_threads, shape):
+    """Superimposition (stack, cumulative, sliding window with both views), sensor maps and green ratios split in
+    1, 2 or 7 row bands, on widths whose rows are not whole words: exactly the references."""
+    frames = frames_for(rng, shape, 6)
+    for k in (2, 4):
+        np.testing.assert_array_equal(F.superimpose(frames, k, device="cpu"), ref_superimpose(frames, k))
+    cum = F.superimpose(frames, cumulative=True, device="cpu")
+    for i in range(6):
+        np.testing.assert_array_equal(cum[i], ref_superimpose(frames, i + 1))
+    for k in (1, 3, 300):
+        s = F.Superimposer(shape, k, device="cpu")
+        s.acc.fill_(999)
+        for i in range(6):
+            s.update(frames[i])
+            N = ref_superimpose(frames[max(0, i + 1 - k): i + 1], min(k, i + 1))
+            np.testing.assert_array_equal(s.N.numpy(), N)
+            d = max(k - 1, 1)
+            np.testing.assert_array_equal(s.display("saturate").numpy(), np.minimum(N, 255))
+            np.testing.assert_array_equal(s.display("mean").numpy(), (N + d // 2) // d)
+    lam = np.array([0.5, 40.0, 250.0])
+    np.testing.assert_array_equal(F.sensor_map(frames[0], lam, device="cpu"), ref_map(frames[0], lam))
+    if shape[2] >= 3:
+        maps = ref_map(frames[1], lam)
+        g = maps[..., 1].astype(int)
+        want = ((g > maps[..., 0]) & (g > maps[..., 2])).reshape(3, -1).mean(-1)
+        np.testing.assert_allclose(F.green_ratio(maps, "bgr" if shape[2] == 3 else "bgra", device="cpu"), want,
+                                   rtol=0, atol=0)

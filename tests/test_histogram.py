@@ -392,3 +392,73 @@ def test_bad_input(device):
         histogram(img, out=np.zeros((3, 255), np.int64), device=device)
     with pytest.raises(TypeError, match="out: expected dtype int64"):
         histogram(img, out=np.zeros((3, 256), np.int32), device=device)
+
+
+# -- CPU bands ----------------------------------------------------------------------------------------------------
+# A CPU call counts in bands side by side: whole frames a band, or a range of every frame's pixels a band into its
+# own partial histogram, summed afterwards. The counts are the reference's for any thread count (7 divides none of
+# these sizes) and any cut (tiny bands force cuts in small frames).
+
+
+@pytest.fixture(params=[1, 100, None], ids=["tiny-bands", "small-bands", "default-bands"])
+def band_bytes(request, monkeypatch):
+    import importlib
+
+    H = importlib.import_module("relvis_warp.histogram")  # the package exports the function under that name
+
+    if request.param is not None:
+        monkeypatch.setattr(H, "CPU_BAND_BYTES", request.param)
+    return H.CPU_BAND_BYTES
+
+
+BAND_SHAPES = [(1, 1, 3), (3, 5, 1), (37, 53, 3), (31, 17), (40, 64, 4), (601, 503, 3), (2, 19, 23, 3), (9, 13, 11, 4),
+               (14, 7, 5, 1)]
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("shape", BAND_SHAPES, ids=lambda s: "x".join(map(str, s)))
+@pytest.mark.parametrize("bins, value_range", [(256, None), (10, None), (7, (10, 200))], ids=["direct", "lut", "range"])
+def test_uint8_bands_exact(cpu_threads, band_bytes, rng, shape, bins, value_range):
+    img = frame(rng, shape)
+    c = shape[-1] if len(shape) >= 3 else 1
+    out = poisoned_out(shape[:-3] + (c, bins), "cpu")
+    assert histogram(img, bins, range=value_range, out=out, device="cpu") is out
+    np.testing.assert_array_equal(out, ref_hist(img, bins, value_range or (0, 256)))
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("shape", [(37, 53, 3), (31, 17), (601, 503, 4), (5, 19, 23, 3), (9, 13, 11, 1)],
+                         ids=lambda s: "x".join(map(str, s)))
+def test_masked_bands_exact(cpu_threads, band_bytes, rng, shape):
+    img = frame(rng, shape)
+    hw = shape[-3:-1] if len(shape) >= 3 else shape
+    m = rng.random(hw) > 0.4
+    np.testing.assert_array_equal(histogram(img, mask=m, device="cpu"), ref_hist(img, mask=m))
+    if len(shape) == 4:  # a mask per frame
+        mt = rng.random(shape[:3]) > 0.4
+        np.testing.assert_array_equal(histogram(img, mask=mt, device="cpu"), ref_hist(img, mask=mt))
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("dtype", [np.uint16, np.uint32, np.int32])
+@pytest.mark.parametrize("shape", [(37, 53, 3), (301, 17), (3, 41, 43, 4)], ids=lambda s: "x".join(map(str, s)))
+def test_accumulator_bands_exact(cpu_threads, band_bytes, rng, dtype, shape):
+    acc = frame(rng, shape, dtype, high=1000)
+    out = poisoned_out(shape[:-3] + (shape[-1] if len(shape) >= 3 else 1, 77), "cpu")
+    histogram(acc, 77, range=(5, 700), out=out, device="cpu")
+    np.testing.assert_array_equal(out, ref_hist(acc, 77, (5, 700)))
+    hw = shape[-3:-1] if len(shape) >= 3 else shape
+    m = rng.random(hw) > 0.5
+    np.testing.assert_array_equal(histogram(acc, 77, m, range=(5, 700), device="cpu"), ref_hist(acc, 77, (5, 700), m))
+
+
+@pytest.mark.requires_cpu
+def test_bands_with_unaligned_and_warp_arrays(cpu_threads, band_bytes, rng):
+    """A frame that does not start 4-aligned (read value by value) and wp.array in and out, banded the same way."""
+    buf = frame(rng, (1 + 61 * 67 * 3,))
+    img = buf[1:].reshape(61, 67, 3)
+    np.testing.assert_array_equal(histogram(img, device="cpu"), ref_hist(img))
+    w = wp.array(frame(rng, (45, 77, 3)), dtype=wp.uint8, device="cpu")
+    out = wp.array(poison((3, 256), np.int64), dtype=wp.int64, device="cpu")
+    assert histogram(w, out=out) is out
+    np.testing.assert_array_equal(out.numpy(), ref_hist(w.numpy()))

@@ -78,7 +78,9 @@ def test_signals_at_random_points(tmp_path):
         if sig == signal.SIGKILL:
             assert rc in (-9, 0), (rc, err)
             s, rows = check_folder(out)
-            if rc == -9:  # the earlier run's files are untouched
+            if rc == -9 and s["frames"] != 90:
+                # killed before its outputs were in place: the earlier run's files are untouched (a kill after the
+                # new run's summary.json, while the process exits, leaves the complete new run instead)
                 assert pq.read_table(os.path.join(out, "frames.parquet")).to_pydict() == good
                 assert s["frames"] == 20
             continue

@@ -614,3 +614,121 @@ def test_zero_dim_results_for_device_arrays(device):
     # more than four result dimensions from NumPy input on any device
     x = np.zeros((2, 1, 3, 2, 4))
     assert rv.boost(x, [0.1, 0, 0], device=device).shape == (2, 1, 3, 2, 4)
+
+
+# -- CPU bands (relvis_warp._arrays.launch_bands) and the flat row kernels ----------------------------------------
+# A CPU launch is split into bands run side by side; every band must give the values one launch gives, bit for bit,
+# whatever the thread count (7 divides none of the sizes) and wherever the cut falls (tiny bands force cuts in small
+# batches, along the outer axes and along the rows).
+
+
+@pytest.fixture(params=[1, None], ids=["tiny-bands", "default-bands"])
+def band_min(request, monkeypatch):
+    from relvis_warp import _arrays
+
+    if request.param is not None:
+        monkeypatch.setattr(_arrays, "BAND_MIN_ELEMENTS", request.param)
+    return _arrays.BAND_MIN_ELEMENTS
+
+
+def one_thread(fn):
+    """``fn()`` with one CPU thread: the single-launch result every band split must reproduce."""
+    from relvis_warp import _threads
+
+    old = _threads.cpu_threads()
+    _threads.set_cpu_threads(1)
+    try:
+        return fn()
+    finally:
+        _threads.set_cpu_threads(old)
+
+
+# (x batch, beta batch): one velocity, a velocity per vector, broadcasts along outer axes and along rows
+BAND_CASES = [((1,), ()), ((2,), ()), ((13,), ()), ((1001,), ()), ((1001,), (1001,)), ((5, 1, 7), (1, 6, 1)),
+              ((3, 37), (3, 1)), ((37, 3), (37, 1)), ((40961,), ()), ((3, 40961), (3, 1)), ((114689,), ())]
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("xb, bb", BAND_CASES, ids=lambda s: "x".join(map(str, s)) or "one")
+def test_boost_bands_bit_identical(cpu_threads, band_min, dtype, rng, xb, bb):
+    x = (rng.normal(size=xb + (4,)) * 3).astype(dtype)
+    beta = random_beta(rng, int(np.prod(bb))).reshape(bb + (3,)).astype(dtype)
+    want = one_thread(lambda: rv.boost(x, beta, device="cpu"))
+    shape = np.broadcast_shapes(xb, bb) + (4,)
+    out = poison(shape, dtype)
+    assert rv.boost(x, beta, out=out, device="cpu") is out
+    np.testing.assert_array_equal(out, want)
+    B = np.broadcast_to(ref_boost_matrix(beta.reshape(-1, 3)).reshape(bb + (4, 4)), shape[:-1] + (4, 4))
+    ref = np.einsum("...ij,...j->...i", B, np.broadcast_to(x.astype(np.float64), shape))
+    np.testing.assert_allclose(out, ref, atol=gamma_tol(dtype, beta) * np.abs(x).max() * 4, rtol=0)
+    np.testing.assert_array_equal(rv.boost(x, beta, active=True, device="cpu"), rv.boost(x, -beta, device="cpu"))
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("n", [2, 3, 61, 1000, 40963])
+def test_flat_rows_are_the_matrix_path(cpu_threads, band_min, dtype, rng, n):
+    """Contiguous rows with one transform take the raw-pointer kernels; their values are the indexed matrix
+    path's (a strided x, today's arithmetic) bit for bit, in place too."""
+    from relvis_warp._arrays import Call
+
+    beta = random_beta(rng, 1)[0].astype(dtype)
+    x = (rng.normal(size=(n, 4)) * 3).astype(dtype)
+    xs = np.zeros((n, 2, 4), dtype)
+    xs[:, 1] = x
+    xs = xs[:, 1]  # the same values, rows not contiguous
+    for a, flat in ((x, 1), (xs, 0)):
+        call = Call("cpu", {"x": (a, (4,)), "beta": (beta, (3,))})
+        assert rv.lorentz._rows_flat(call, "x", call.output((4,))) == flat
+    want = rv.boost(xs, beta, device="cpu")
+    np.testing.assert_array_equal(rv.boost(x, beta, device="cpu"), want)
+    wx = wp.array(x, dtype=wp.types.vector(4, wp.dtype_from_numpy(dtype)), device="cpu")
+    assert rv.boost(wx, wp.array(beta, device="cpu"), out=wx, check=False) is wx
+    np.testing.assert_array_equal(wx.numpy(), want)
+    # transform / poincare: L x (+ a), the same comparison
+    L = np.asarray(rv.boost_matrix(beta, device="cpu"))
+    a = rng.normal(size=4).astype(dtype)
+    np.testing.assert_array_equal(rv.poincare(x, L, a, device="cpu"), rv.poincare(xs, L, a, device="cpu"))
+    np.testing.assert_array_equal(rv.transform(x, L, device="cpu"), rv.transform(xs, L, device="cpu"))
+    ref = x.astype(np.float64) @ L.astype(np.float64).T + a
+    np.testing.assert_allclose(rv.poincare(x, L, a, device="cpu"), ref, rtol=tol(dtype)[0] * 10,
+                               atol=tol(dtype)[1] * 100)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("xb, lb", [((1001,), ()), ((1001,), (1001,)), ((7, 301), (7, 1)), ((40961,), ())],
+                         ids=lambda s: "x".join(map(str, s)) or "one")
+def test_transform_bands_bit_identical(cpu_threads, band_min, dtype, rng, xb, lb):
+    x = rng.normal(size=xb + (4,)).astype(dtype)
+    L = rng.normal(size=lb + (4, 4)).astype(dtype)
+    a = rng.normal(size=lb + (4,)).astype(dtype)
+    want = one_thread(lambda: rv.poincare(x, L, a, device="cpu"))
+    shape = np.broadcast_shapes(xb, lb) + (4,)
+    out = poison(shape, dtype)
+    assert rv.poincare(x, L, a, out=out, device="cpu") is out
+    np.testing.assert_array_equal(out, want)
+    ref = np.einsum("...ij,...j->...i", np.broadcast_to(L.astype(np.float64), shape[:-1] + (4, 4)), x) + a
+    np.testing.assert_allclose(out, ref, rtol=tol(dtype)[0] * 10, atol=tol(dtype)[1] * 100)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("batch", [(1001,), (3, 7, 11), (40961,)], ids=lambda s: "x".join(map(str, s)))
+def test_element_kernels_bands_bit_identical(cpu_threads, band_min, dtype, rng, batch):
+    b1 = random_beta(rng, int(np.prod(batch))).reshape(batch + (3,)).astype(dtype)
+    b2 = random_beta(rng, int(np.prod(batch)), 0.6).reshape(batch + (3,)).astype(dtype)
+    speed = rng.uniform(-0.9, 0.9, batch).astype(dtype)
+    calls = {
+        "gamma": lambda: rv.lorentz_factor(b1, device="cpu"),
+        "rapidity": lambda: rv.rapidity(b1, device="cpu"),
+        "matrix": lambda: rv.boost_matrix(b1, device="cpu"),
+        "axis": lambda: rv.boost_matrix(speed, axis="y", active=True, device="cpu"),
+        "valid": lambda: rv.boost(np.ones(4, dtype), b1, check=False, return_valid=True, device="cpu")[1],
+        "compose": lambda: rv.compose(rv.boost_matrix(b2, device="cpu"), rv.boost_matrix(b1, device="cpu"),
+                                      device="cpu"),
+        "inverse": lambda: rv.inverse(rv.boost_matrix(b1, device="cpu"), device="cpu"),
+        "velocity": lambda: rv.boost_velocity(rv.boost_matrix(b1, device="cpu"), device="cpu"),
+        "wigner": lambda: np.concatenate([r.reshape(batch + (-1,)) for r in rv.wigner_rotation(b1, b2, device="cpu")],
+                                         axis=-1),
+    }
+    for name, fn in calls.items():
+        np.testing.assert_array_equal(fn(), one_thread(fn), err_msg=name)
+    np.testing.assert_allclose(calls["matrix"](), ref_boost_matrix(b1), atol=gamma_tol(dtype, b1), rtol=0)

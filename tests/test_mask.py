@@ -369,3 +369,59 @@ def test_apply_mask_bad_input():
     with pytest.raises(ValueError, match=r"out: expected shape \(4, 5, 3\)"):
         mk.apply_mask(img, np.zeros((4, 5), np.uint8), out=np.zeros((4, 5), np.uint8), device="cpu")
     assert mk.apply_mask(np.zeros((0, 5, 3), np.uint8), np.zeros((0, 5), np.uint8), device="cpu").shape == (0, 5, 3)
+
+
+# -- CPU bands ----------------------------------------------------------------------------------------------------
+# CPU calls run bands of rows side by side; each pixel depends on its (row, column) only, so every thread count
+# (7 divides none of these heights) and every cut (tiny bands: a few rows each) gives the one-launch bytes.
+
+
+@pytest.fixture(params=[1, None], ids=["tiny-bands", "default-bands"])
+def band_values(request, monkeypatch):
+    if request.param is not None:
+        monkeypatch.setattr(mk, "CPU_BAND_VALUES", request.param)
+    return mk.CPU_BAND_VALUES
+
+
+def one_thread(fn):
+    from relvis_warp import _threads
+
+    old = _threads.cpu_threads()
+    _threads.set_cpu_threads(1)
+    try:
+        return fn()
+    finally:
+        _threads.set_cpu_threads(old)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("shape", [(1, 1), (2, 301), (37, 53), (241, 317)], ids=lambda s: "x".join(map(str, s)))
+@pytest.mark.parametrize("form", ["parabolic", "cartesian"])
+def test_mask_bands_bit_identical(cpu_threads, band_values, rng, shape, form):
+    center = (rng.uniform(0, shape[1]), rng.uniform(0, shape[0]))
+    kw = dict(form=form, scale=(7.5, 5.25), invert=True)
+    want = one_thread(lambda: mk.parabolic_mask(shape, center, device="cpu", **kw))
+    out = poison(shape, np.float32)
+    assert mk.parabolic_mask(shape, center, out=out, device="cpu", **kw) is out
+    np.testing.assert_array_equal(out, want)
+    check_float(out, 1 - ref_mask(shape, center, form, (7.5, 5.25))[0])
+    u8 = mk.parabolic_mask(shape, center, dtype="uint8", threshold=0.5, device="cpu", **kw)
+    np.testing.assert_array_equal(u8, one_thread(lambda: mk.parabolic_mask(shape, center, dtype="uint8",
+                                                                           threshold=0.5, device="cpu", **kw)))
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("channels", [None, 1, 3, 4])
+@pytest.mark.parametrize("hw", [(1, 1), (37, 53), (241, 317)], ids=lambda s: "x".join(map(str, s)))
+def test_apply_mask_bands_exact(cpu_threads, band_values, rng, channels, hw):
+    shape = hw if channels is None else hw + (channels,)
+    img = rng.integers(0, 256, shape, dtype=np.uint8)
+    m8 = rng.integers(0, 256, hw, dtype=np.uint8)
+    mf = rng.uniform(-0.2, 1.2, hw).astype(np.float32)
+    out = poison(shape, np.uint8)
+    assert mk.apply_mask(img, m8, out=out, device="cpu") is out
+    mm = m8 if channels is None else m8[..., None]
+    np.testing.assert_array_equal(out, np.floor(img.astype(np.float64) * mm / 255 + 0.5).astype(np.uint8))
+    w = np.clip(mf.astype(np.float64), 0, 1)
+    w = w if channels is None else w[..., None]
+    np.testing.assert_array_equal(mk.apply_mask(img, mf, device="cpu"), np.floor(img * w + 0.5).astype(np.uint8))

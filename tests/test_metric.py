@@ -401,3 +401,19 @@ def ref_paths_symbolic(sp, S, X, Y, Z):
         [[0, 0, Y, 0], [0, X, Y, 0], [0, X, Y, Z], last],
         [[0, 0, Y, 0], [0, 0, Y, Z], [0, X, Y, Z], last],
     )]
+
+
+def test_bands_any_thread_count(rng, cpu_threads):
+    """CPU bands of the element kernels (1, 2 or 7 threads) give the single-launch values bit for bit."""
+    from relvis_warp import _threads
+
+    p = rng.normal(size=(2, 60007, 4))
+    got = (m.metric_product(p, device="cpu"), m.metric_surface(p, "det", device="cpu"))
+    old = _threads.cpu_threads()
+    _threads.set_cpu_threads(1)
+    try:
+        want = (m.metric_product(p, device="cpu"), m.metric_surface(p, "det", device="cpu"))
+    finally:
+        _threads.set_cpu_threads(old)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

@@ -154,6 +154,24 @@ def test_nv12_odd_width_with_cut_last_pair(device, rng):
     np.testing.assert_array_equal(got, reference(y, uv, w, h, "bt601", False, "bgr", "nearest"))
 
 
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("band_pixels", [1, None], ids=["tiny-bands", "default-bands"])
+@pytest.mark.parametrize("h, w", [(1, 1), (15, 22), (361, 641)])
+@pytest.mark.parametrize("chroma", ["nearest", "bilinear"])
+def test_nv12_cpu_bands_exact(cpu_threads, monkeypatch, rng, band_pixels, h, w, chroma):
+    """CPU conversions run bands of output rows side by side: the reference's bytes for any thread count and cut,
+    every rotation included."""
+    if band_pixels is not None:
+        monkeypatch.setattr(C, "CPU_BAND_PIXELS", band_pixels)
+    y, uv = random_planes(rng, h, w)
+    out = poison((h, w, 3), np.uint8)
+    assert C.nv12_to_bgr(y, uv, w, h, chroma=chroma, out=out, device="cpu") is out
+    np.testing.assert_array_equal(out, reference(y, uv, w, h, "bt709", False, "bgr", chroma))
+    for deg, flag in ((90, cv2.ROTATE_90_CLOCKWISE), (180, cv2.ROTATE_180), (270, cv2.ROTATE_90_COUNTERCLOCKWISE)):
+        rot = C.nv12_to_bgr(y, uv, w, h, chroma=chroma, rotate=deg, device="cpu")
+        np.testing.assert_array_equal(rot, cv2.rotate(out, flag))
+
+
 def smooth_bgr(h, w):
     """A frame whose chroma is constant on 2x2 blocks, so 4:2:0 subsampling loses (almost) nothing."""
     r = np.arange(h)[:, None] // 2 * 2

@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
+import test_lorentz
 import warp as wp
 from conftest import poison, tol
-from test_lorentz import STRIDED_SIZES, random_beta, same_on_cpu
+from test_lorentz import STRIDED_SIZES, one_thread, random_beta, same_on_cpu
 
 import relvis_warp as rv
 
@@ -241,3 +242,52 @@ def test_bad_input():
         rv.translation4d(np.zeros(4), [0.1, 0, 0])
     a = rv.translation4d([1.0, 0, 0], [np.nan, 0, 0], check=False)
     assert np.isnan(a[0]) and a[1] == 1.0
+
+
+# -- CPU bands (relvis_warp._arrays.launch_bands) -----------------------------------------------------------------
+
+band_min = test_lorentz.band_min  # the band-size fixture (thread counts: conftest's cpu_threads)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("xb, ab", [((1,), ()), ((13,), (13,)), ((1001,), (1001,)), ((3, 301), (3, 1)),
+                                    ((7, 3), (1, 3)), ((40961,), ()), ((40961,), (40961,))],
+                         ids=lambda s: "x".join(map(str, s)) or "one")
+def test_rotate4d_bands_bit_identical(cpu_threads, band_min, dtype, rng, xb, ab):
+    x = rng.normal(size=xb + (4,)).astype(dtype)
+    ang = [rng.uniform(-np.pi, np.pi, ab).astype(dtype) for _ in range(6)]
+    want = one_thread(lambda: rv.rotate4d(x, *ang, device="cpu"))
+    shape = np.broadcast_shapes(xb, ab) + (4,)
+    out = poison(shape, dtype)
+    assert rv.rotate4d(x, *ang, out=out, device="cpu") is out
+    np.testing.assert_array_equal(out, want)
+    # the reference (a Python loop over Eq. 27's matrices) on the first 500 results
+    k = min(500, int(np.prod(shape[:-1])))
+    a6 = [np.broadcast_to(a, shape[:-1]).reshape(-1)[:k] for a in ang]
+    ref = np.einsum("nij,nj->ni", ref_rotation4d(*a6), np.broadcast_to(x, shape).reshape(-1, 4)[:k].astype(np.float64))
+    np.testing.assert_allclose(out.reshape(-1, 4)[:k], ref, atol=tol(dtype)[1] * 50, rtol=0)
+
+
+@pytest.mark.requires_cpu
+@pytest.mark.parametrize("batch", [(1001,), (3, 7, 11), (40961,)], ids=lambda s: "x".join(map(str, s)))
+def test_rotation_element_kernels_bands_bit_identical(cpu_threads, band_min, dtype, rng, batch):
+    n = int(np.prod(batch))
+    ang = [rng.uniform(-1, 1, batch).astype(dtype) for _ in range(6)]
+    beta = random_beta(rng, n, 0.8).reshape(batch + (3,)).astype(dtype)
+    T = rng.normal(size=batch + (3,)).astype(dtype)
+    calls = {
+        "plane": lambda: rv.plane_rotation("zeta_y", ang[0], device="cpu"),
+        "rotation4d": lambda: rv.rotation4d(*ang, device="cpu"),
+        "temporal_angles": lambda: rv.temporal_angles(*ang[:3], beta, device="cpu"),
+        "factored": lambda: rv.rotation4d_factored(*ang[:3], beta, device="cpu"),
+        "small_angle": lambda: rv.rotation4d_small_angle(*ang[:3], beta, device="cpu"),
+        "temporal_factor": lambda: rv.temporal_factor(beta, inverse=True, device="cpu"),
+        "translation4d": lambda: np.concatenate([a.reshape(batch + (-1,)) for a in rv.translation4d(
+            T, beta, matrix=True, device="cpu")], axis=-1),
+        "dof": lambda: rv.dof_four_vector(*ang[:3], T, beta, device="cpu"),
+    }
+    for name, fn in calls.items():
+        np.testing.assert_array_equal(fn(), one_thread(fn), err_msg=name)
+    k = min(500, n)
+    np.testing.assert_allclose(calls["rotation4d"]().reshape(-1, 4, 4)[:k],
+                               ref_rotation4d(*(a.reshape(-1)[:k] for a in ang)), atol=tol(dtype)[1] * 50, rtol=0)

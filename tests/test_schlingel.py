@@ -318,3 +318,25 @@ def test_bad_out(device, dtype):
 def test_bad_atol(device, atol, exc):
     with pytest.raises(exc, match="atol"):
         S.schlingel_membership(np.zeros(4), atol=atol, device=device)
+
+
+@pytest.mark.parametrize("shape", [(120001,), (3, 41003)], ids=["flat", "batch"])
+def test_bands_any_thread_count(rng, cpu_threads, shape):
+    """CPU bands (1, 2 or 7 threads; the flat batch is cut along its vectors, the (3, n) one too: 3 rows are too few
+    to cut) give the single-launch values bit for bit; NaN points and exact zeros included."""
+    from relvis_warp import _threads
+
+    x = rng.normal(size=shape + (4,))
+    x[..., ::97, 1:3] = 0.0
+    x[..., ::101, 2] = np.nan
+    got = [S.schlingel_project(x, device="cpu"), S.schlingel_plane(x, "E3", device="cpu"),
+           S.schlingel_membership(x, device="cpu"), S.schlingel_dominant(x, device="cpu")]
+    old = _threads.cpu_threads()
+    _threads.set_cpu_threads(1)
+    try:
+        want = [S.schlingel_project(x, device="cpu"), S.schlingel_plane(x, "E3", device="cpu"),
+                S.schlingel_membership(x, device="cpu"), S.schlingel_dominant(x, device="cpu")]
+    finally:
+        _threads.set_cpu_threads(old)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

@@ -115,12 +115,18 @@ def _s(t_ns) -> str:
     return f"{int(t_ns) / 1e9:.6f}"
 
 
-def _match(t: np.ndarray, data: np.ndarray, tq: np.ndarray, t_before: int):
+def _gaps(t: np.ndarray) -> np.ndarray:
+    """The sample intervals of ``t`` and a trailing 0 (the ``reduceat`` table of :func:`_match`)."""
+    return np.append(np.diff(t), 0)
+
+
+def _match(t: np.ndarray, data: np.ndarray, tq: np.ndarray, t_before: int, gaps: np.ndarray | None = None):
     """The one implementation of frame-to-IMU matching (:func:`align` and :class:`StreamAligner` both call it).
 
     ``tq`` are frame times on the IMU clock (strictly increasing), ``t_before`` the IMU-clock time of the frame
     before ``tq[0]`` (``tq[0]`` itself for a stream's first frame: an empty interval). Returns ``(values, in_range,
-    start, stop, largest_gap_ns)`` as :class:`Alignment` defines them.
+    start, stop, largest_gap_ns)`` as :class:`Alignment` defines them. ``gaps`` is :func:`_gaps` of ``t``, passed by
+    a caller that matches one frame at a time (computing it is O(len(t))).
     """
     m, n = t.size, tq.size
     in_range = (tq >= t[0]) & (tq <= t[-1])
@@ -147,13 +153,14 @@ def _match(t: np.ndarray, data: np.ndarray, tq: np.ndarray, t_before: int):
         hi = np.minimum(tq, t[-1])
         some = hi >= lo
         if some.any():
-            d = np.diff(t)
+            if gaps is None:
+                gaps = _gaps(t)
             j_lo = np.clip(np.searchsorted(t, lo[some], "left") - 1, 0, m - 2)
             j_hi = np.clip(np.searchsorted(t, hi[some], "right") - 1, 0, m - 2)
             idx = np.empty(2 * j_lo.size, dtype=np.intp)
             idx[0::2] = j_lo
             idx[1::2] = j_hi + 1
-            largest[some] = np.maximum.reduceat(np.append(d, 0), idx)[0::2]
+            largest[some] = np.maximum.reduceat(gaps, idx)[0::2]
     return values, in_range, start, stop, largest
 
 
@@ -245,6 +252,7 @@ class StreamAligner:
         self.max_gap_ns = None if max_gap_ns is None else float(max_gap_ns)
         self._t = imu.t_ns
         self._data = imu.stack(self.axes)
+        self._gaps = _gaps(self._t)
         self._prev: int | None = None
         #: the log's time range on the IMU clock, ns
         self.t0_ns, self.t1_ns = int(self._t[0]), int(self._t[-1])
@@ -261,7 +269,8 @@ class StreamAligner:
             raise InputError(f"frame times must strictly increase: {tq - self.shift_ns} ns after "
                              f"{self._prev - self.shift_ns} ns")
         before = tq if self._prev is None else self._prev
-        values, in_range, start, stop, largest = _match(self._t, self._data, np.array([tq], np.int64), before)
+        values, in_range, start, stop, largest = _match(self._t, self._data, np.array([tq], np.int64), before,
+                                                        self._gaps)
         limit = self.max_gap_ns if self.max_gap_ns is not None else (
             float(tq - self._prev) if self._prev is not None else float("inf"))
         self._prev = tq
