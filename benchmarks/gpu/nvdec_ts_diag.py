@@ -3,30 +3,31 @@ OpenCV): OpenCV's CAP_PROP_POS_MSEC of the first frames, the container packets' 
 the keys the decoder hands back with its frames when each packet's pts is set to its sequence number (what
 relvis_warp.io.nvdec relies on). Run on the GPU machine: ``python3 benchmarks/gpu/nvdec_ts_diag.py video.mp4``."""
 
+import itertools
 import sys
 
 import cv2
 import PyNvVideoCodec as nvc
 
-p = sys.argv[1]
-cap = cv2.VideoCapture(p); ocv = []
-for i in range(10):
-    ok, _ = cap.read(); ocv.append(cap.get(cv2.CAP_PROP_POS_MSEC))
-print("opencv ms", [round(x, 2) for x in ocv])
-d = nvc.CreateDemuxer(filename=p)
-print("tb", d.GetTimebaseNum(), d.GetTimebaseDen(), "fps", d.FrameRate() if hasattr(d, "FrameRate") else None)
-pk = []
-for i, packet in enumerate(d):
-    if i >= 14: break
-    pk.append((int(packet.pts), int(packet.dts), int(packet.bsl)))
-print("packets (pts, dts, size)", pk)
-d = nvc.CreateDemuxer(filename=p)
-dec = nvc.CreateDecoder(gpuid=0, codec=d.GetNvCodecId(), usedevicememory=True)
-seq = 0; got = []
-for i, packet in enumerate(d):
-    if i >= 20: break
-    orig = int(packet.pts)
-    packet.pts = seq; seq += 1
-    for f in dec.Decode(packet):
-        got.append(int(f.getPTS()) if hasattr(f, "getPTS") else int(f.timestamp))
-print("decoder keys (seq assigned per packet)", got[:14])
+
+def main(path: str, n: int = 14) -> None:
+    cap = cv2.VideoCapture(path)
+    times = []
+    for _ in range(n):
+        cap.read()
+        times.append(round(cap.get(cv2.CAP_PROP_POS_MSEC), 2))
+    print("opencv ms", times)
+    demux = nvc.CreateDemuxer(filename=path)
+    print("time base", demux.GetTimebaseNum(), demux.GetTimebaseDen())
+    print("packets (pts, dts, size)", [(int(p.pts), int(p.dts), int(p.bsl)) for p in itertools.islice(demux, n)])
+    demux = nvc.CreateDemuxer(filename=path)
+    dec = nvc.CreateDecoder(gpuid=0, codec=demux.GetNvCodecId(), usedevicememory=True)
+    keys = []
+    for seq, packet in enumerate(itertools.islice(demux, n + 8)):
+        packet.pts = seq
+        keys += [int(f.getPTS()) if hasattr(f, "getPTS") else int(f.timestamp) for f in dec.Decode(packet)]
+    print("decoder keys (each packet's pts set to its sequence number)", keys[:n])
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
