@@ -32,3 +32,17 @@ def raise_if_invalid(call: Call, name: str, count_kernel, what: str) -> None:
         f"{name}: {n} of {size} entries are invalid ({what}); first at index {tuple(int(i) for i in idx)}: "
         f"{np.array2string(np.asarray(value), precision=6)}"
     )
+
+
+def number_pair(name: str, value, what: str) -> np.ndarray:
+    """``value`` as two float64 numbers: a scalar is repeated, anything else must have shape (2,) (TypeError /
+    ValueError naming ``name``; ``what`` says what was expected)."""
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected numbers, got {value!r}") from None
+    if v.shape == ():
+        v = np.array([v, v])
+    if v.shape != (2,):
+        raise ValueError(f"{name}: expected {what}, got shape {v.shape}")
+    return v

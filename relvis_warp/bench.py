@@ -1,4 +1,4 @@
-"""``relvis bench``: the machine's ceilings and every kernel family in one run, against baselines (issue 6).
+"""``relvis bench``: the machine's ceilings and every kernel family in one run, against baselines.
 
 One run measures, in order:
 
@@ -1101,7 +1101,7 @@ def _fast_spec(ctx: _Ctx, mod, label: str, h: int, w: int) -> _Spec:
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# per-frame host overhead (issue 6 item 2)
+# per-frame host overhead
 
 
 def _stream_overhead(ctx: _Ctx, label: str, frames, b: int, host_time, common: dict) -> None:

@@ -1,5 +1,5 @@
 """Temporal correspondences, the vanishing point, the Fig. 20 mask check, temporal intersections, near and far
-(Fig. 19-21; issue 5, items 3-5).
+(Fig. 19-21).
 
 The paper superimposes two frames of one moving camera (t1, t2), connects corresponding features and observes
 that (Fig. 19-20) the lines through each feature's two positions meet at the vanishing point (here: the focus

@@ -1,4 +1,4 @@
-"""Feature detection on frames and on their superimpositions: the feature density of Fig. 16-18 (issue 5, item 1).
+"""Feature detection on frames and on their superimpositions: the feature density of Fig. 16-18.
 
 The paper compares FAST, BRISK, ORB and SIFT ("SHIFT" in the text) on original frames and on superimposed
 views N_k (Eq. 48) and reports that the feature density grows with the number of overlays. This module makes

@@ -366,7 +366,7 @@ def green_ratio(maps, order: str = "bgr", *, device=None):
 
 
 class FramePass:
-    """One fused pass per frame: sliding-window N_k, sensor maps, histograms and green counts (issue 3, item 6).
+    """One fused pass per frame: sliding-window N_k, sensor maps, histograms and green counts.
 
     ``__init__`` validates and allocates every buffer; :meth:`update` only launches (no host sync, no allocation;
     CUDA-graph capturable with device ``frame`` and ``samples``: two kernels on CUDA, three on the CPU). Results

@@ -32,6 +32,7 @@ import warp as wp
 
 from . import _threads
 from ._arrays import Call, read_arg, to_numpy, wp_scalar
+from ._validate import number_pair
 from .kernels import mask as _k
 from .metric import SURFACE_QUANTITIES
 
@@ -66,9 +67,7 @@ def _scale(scale, h: int, w: int) -> tuple[float, float]:
     if scale is None:
         s = max(min(h, w), 1) / 4.0
         return s, s
-    from .metric import _pair
-
-    v = _pair("scale", scale, "a number or (sx, sy)")
+    v = number_pair("scale", scale, "a number or (sx, sy)")
     if not (np.all(np.isfinite(v)) and np.all(v > 0)):
         raise ValueError(f"scale: must be > 0 and finite, got {v.tolist()}")
     return float(v[0]), float(v[1])

@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._arrays import Call, contiguous_view, read_arg, vec_type, wp_scalar
+from ._validate import number_pair
 from .kernels import metric as _k
 
 
@@ -195,18 +196,6 @@ def metric_surface(points, quantity: str = "det", *, out=None, device=None):
     return res.result()
 
 
-def _pair(name: str, value, what: str) -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected numbers, got {value!r}") from None
-    if v.shape == ():
-        v = np.array([v, v])
-    if v.shape != (2,):
-        raise ValueError(f"{name}: expected {what}, got shape {v.shape}")
-    return v
-
-
 def _grid_args(shape, center, spacing, e, device, dtype):
     try:
         h, w = (int(v) for v in shape)
@@ -215,8 +204,8 @@ def _grid_args(shape, center, spacing, e, device, dtype):
         ok = False
     if not ok:
         raise ValueError(f"shape: expected two non-negative integers (H, W), got {shape!r}")
-    c = _pair("center", center, "(cx, cy)")
-    s = _pair("spacing", spacing, "a number or (sx, sy)")
+    c = number_pair("center", center, "(cx, cy)")
+    s = number_pair("spacing", spacing, "a number or (sx, sy)")
     call = Call(device, {"e": (e, (4,))}, dtype=dtype)
     if call.batch != ():
         raise ValueError(f"e: expected shape (4,), got {call.args['e'].shape}")

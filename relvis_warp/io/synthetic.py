@@ -350,7 +350,7 @@ def _segment_hits_box(a, b, lo, hi) -> np.ndarray:
 
 
 class SyntheticScene:
-    """The procedural road scene (issue 4, item 4): frames on a Warp device, an analytic IMU and exact truth.
+    """The procedural road scene: frames on a Warp device, an analytic IMU and exact truth.
 
     ``__init__`` validates the parameters and sets up the kernel's constants: ``O(1)``, nothing per frame or per
     post. The trajectory and the truth (NumPy, float64) are computed on demand: :meth:`render` computes its frame's
