@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from . import _plans
 from ._arrays import Call, contiguous_view, vec_type, wp_scalar
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _k
@@ -26,55 +27,6 @@ _AXES = {"x": 0, "y": 1, "z": 2, 0: 0, 1: 1, 2: 2}
 #: vectors per CUDA thread when one velocity is shared along a row (measured on an H100: benchmarks/NOTES.md)
 GPU_CHUNK_BOOST = 1
 _INVALID = "|beta| >= 1 or not finite"
-
-#: private launch-plan override for boost and rotate4d with one velocity / angle set (tests,
-#: benchmarks/gpu/boost_check.py): None picks (CUDA: the grid-stride kernel where it applies, else the row
-#: kernels), "rows" forces the row kernels, "strided" the grid-stride kernel wherever it applies (CPU included)
-_FORCE_PLAN: str | None = None
-#: threads of a forced grid-stride launch on the CPU (prime, so test sizes are seldom multiples of it)
-_STRIDED_THREADS_CPU = 61
-
-
-def _strided_plan(call: Call, x: str, single: tuple[str, ...], blocks_per_sm: int) -> int:
-    """The thread count of the grid-stride plan for argument ``x`` (four-vectors), or 0 for the row kernels.
-
-    It applies when every argument in ``single`` is one value for the whole batch and ``x`` is n contiguous
-    four-vectors (the batch merges to one dimension), on CUDA unless :data:`_FORCE_PLAN` says otherwise. On CUDA
-    the grid is one resident wave, ``blocks_per_sm`` blocks per SM (the kernel's launch bounds).
-    """
-    plan = _FORCE_PLAN
-    if plan == "rows" or (plan is None and not call.device.is_cuda):
-        return 0
-    if any(int(np.prod(call.args[name].batch)) != 1 for name in single):
-        return 0
-    d = call.dim
-    n = d[3]
-    # int32 indices in the kernel: i + 2 nthreads must not overflow
-    if d[:3] != (1, 1, 1) or not 0 < n <= 2**30:
-        return 0
-    v = call.view(x)
-    if n > 1 and v.strides[3] != wp.types.type_size_in_bytes(v.dtype):
-        return 0
-    if call.device.is_cuda:
-        cap = call.device.sm_count * blocks_per_sm * _k.STRIDED_BLOCK
-    else:
-        cap = _STRIDED_THREADS_CPU
-    return max(1, min(n, cap))
-
-
-def _flat(v: wp.array, n: int) -> wp.array:
-    """A 1-D view of n contiguous elements of the 4-D view ``v`` (same element type, owner kept alive)."""
-    f = wp.array(ptr=v.ptr, dtype=v.dtype, shape=(n,), device=v.device, copy=False)
-    f._ref = v
-    return f
-
-
-def _launch_strided(call: Call, kernel, x: str, res, args: list, nthreads: int) -> None:
-    """Launch a grid-stride kernel ``kernel(x, *args, nthreads, out)`` over the flat vectors of ``x`` into ``res``."""
-    n = call.dim[3]
-    wp.launch(kernel, dim=nthreads, inputs=[_flat(call.view(x), n), *args, nthreads, _flat(res.view, n)],
-              device=call.device, block_dim=_k.STRIDED_BLOCK)
-
 
 def _rows_flat(call: Call, x: str, res) -> int:
     """1 when the four-vectors of argument ``x`` and of the output lie contiguously along each launch row (the CPU
@@ -205,10 +157,10 @@ def boost(x, beta, *, active: bool = False, check: bool = True, return_valid: bo
     res = call.output((4,), out=out)
     T = wp_scalar(call.dtype)
     sign = T(-1.0 if active else 1.0)
-    nthreads = _strided_plan(call, "x", ("beta",), _kern(call).strided_blocks)
+    nthreads = _plans.strided_plan(call, "x", ("beta",), _kern(call).strided_blocks)
     if nthreads:
         # one velocity, contiguous vectors: a fixed grid loops over them (the CUDA default, benchmarks/NOTES.md)
-        _launch_strided(call, _kern(call).boost_strided, "x", res, [call.view("beta"), sign], nthreads)
+        _plans.launch_strided(call, _kern(call).boost_strided, "x", res, [call.view("beta"), sign], nthreads)
         return _finish(call, res, "beta", return_valid)
     const = call.broadcast_in_rows("beta")
     if call.device.is_cpu:
