@@ -27,7 +27,7 @@ import pytest
 import warp as wp
 from conftest import graph_or_plain, sync
 
-from relvis_warp import _threads
+from relvis_warp import parallel
 from relvis_warp.fast import FastDetector, fast
 
 cv2 = pytest.importorskip("cv2")
@@ -58,10 +58,10 @@ def nonmax(request):
 @pytest.fixture(params=THREADS, ids=[f"{t}thr" for t in THREADS])
 def threads(request):
     """CPU threads of the relvis contender (``FastDetector(threads=...)``; ``fast()`` reads the package setting)."""
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(request.param)
+    old = parallel.cpu_threads()
+    parallel.set_cpu_threads(request.param)
     yield request.param
-    _threads.set_cpu_threads(old)
+    parallel.set_cpu_threads(old)
 
 
 def _frame(size, content):

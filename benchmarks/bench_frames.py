@@ -111,30 +111,9 @@ def test_fused_pass(benchmark, bench_device, res, frames):
 
 
 def test_fused_composition_cpu(benchmark, res, frames):
-    """The same per-frame work as a user would compose it on the CPU (OpenCV + NumPy)."""
-    cv2 = pytest.importorskip("cv2")
-    h, w, c = frames.shape[1:]
-    luts = F.sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu").numpy()
-    ring = np.zeros((K - 1, h, w, c), np.uint8)
-    acc = np.zeros((h, w, c), np.uint16)
-    state = {"i": 1, "prev": frames[0].copy()}
-
-    def step():
-        i = state["i"]
-        cur = frames[i % len(frames)]
-        d = cv2.absdiff(cur, state["prev"])
-        slot = (i - 1) % (K - 1)
-        cv2.subtract(acc, ring[slot].astype(np.uint16), dst=acc)
-        cv2.add(acc, d.astype(np.uint16), dst=acc)
-        ring[slot] = d
-        state["prev"] = cur
-        view = np.minimum(acc, 255).astype(np.uint8)
-        hists = [cv2.calcHist([cur], [ch], None, [256], [0, 256]) for ch in range(c)]
-        hists += [cv2.calcHist([view], [ch], None, [256], [0, 256]) for ch in range(c)]
-        maps = [lut[cur] for lut in luts]
-        state["i"] = i + 1
-        return hists, maps
-
+    """The same per-frame work as a user would compose it on the CPU (OpenCV + NumPy: :func:`_composition`)."""
+    pytest.importorskip("cv2")
+    step = _composition(frames, K, F.sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu").numpy())
     step()
     n = frames[0].size
     _info(benchmark, "fused pass", res, "cpu", "cv2 + numpy composition", (9 + MAPS) * n, n)
@@ -192,7 +171,7 @@ CONFIGS = {
 }
 
 
-def _composition(frames, k, luts, write_maps):
+def _composition(frames, k, luts):
     import cv2
 
     h, w, c = frames.shape[1:]
@@ -233,9 +212,9 @@ def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real
     from interleave import real_frames
     from interleave import rounds as run_rounds
 
-    from relvis_warp import _threads
+    from relvis_warp import parallel
 
-    saved = _threads.cpu_threads()
+    saved = parallel.cpu_threads()
     rows = []
     try:
         for name in configs:
@@ -253,8 +232,7 @@ def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real
             smp = [wp.array(lam * (1.0 + 0.01 * i), dtype=wp.float64, device="cpu") for i in range(6)]
             contenders = {}
             for t in threads:
-                if _threads:
-                    _threads.set_cpu_threads(t)
+                parallel.set_cpu_threads(t)
                 fp = F.FramePass(shape, k, n_maps=m, write_maps=wm, write_view=True, device="cpu")
                 it = iter(range(1 << 62))
 
@@ -263,13 +241,12 @@ def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real
                     fp.update(dev[i], smp[i])
 
                 contenders[("relvis FramePass", t)] = relvis
-            contenders[("cv2 + numpy composition", cv2.getNumThreads())] = _composition(fr, k, luts, wm)
+            contenders[("cv2 + numpy composition", cv2.getNumThreads())] = _composition(fr, k, luts)
             med = run_rounds(contenders, rounds)
             for (impl, t), s in med.items():
                 rows.append(dict(config=name, content=kind, impl=impl, threads=t, ms=s * 1e3))
     finally:
-        if _threads:
-            _threads.set_cpu_threads(saved)
+        parallel.set_cpu_threads(saved)
     return rows
 
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import graph_or_plain, sync, torch_or_skip
-from interleave import header, real_frames
+from interleave import header, real_frames, table
 from interleave import rounds as run_rounds
 
 from relvis_warp.histogram import histogram
@@ -150,13 +150,13 @@ def interleaved(sizes=("720p", "1080p", "4K"), threads=(1, 2), rounds=31, conten
     and NumPy in/out; baselines: ``cv2.calcHist`` per channel, ``np.bincount`` per channel, and one ``np.bincount``
     of the bytes offset by 256 * channel.
     """
-    from relvis_warp import _threads
+    from relvis_warp import parallel
 
     try:
         import cv2
     except ImportError:
         cv2 = None
-    saved = _threads.cpu_threads()
+    saved = parallel.cpu_threads()
     rows = []
     try:
         for size in sizes:
@@ -171,11 +171,11 @@ def interleaved(sizes=("720p", "1080p", "4K"), threads=(1, 2), rounds=31, conten
                 contenders = {}
                 for t in threads:
                     def relvis(t=t, img=img, out=out):
-                        _threads.set_cpu_threads(t)
+                        parallel.set_cpu_threads(t)
                         histogram(img, out=out)
 
                     def relvis_np(t=t, host=host, hout=hout):
-                        _threads.set_cpu_threads(t)
+                        parallel.set_cpu_threads(t)
                         histogram(host, out=hout, device="cpu")
 
                     contenders[("relvis wp.array", t)] = relvis
@@ -199,19 +199,13 @@ def interleaved(sizes=("720p", "1080p", "4K"), threads=(1, 2), rounds=31, conten
                 for (impl, t), sec in run_rounds(contenders, rounds, check=check).items():
                     rows.append(dict(size=size, content=kind, impl=impl, threads=t, ms=sec * 1e3))
     finally:
-        _threads.set_cpu_threads(saved)
+        parallel.set_cpu_threads(saved)
     return rows
 
 
 def format_rows(rows):
-    """A text table with each row's ratio to the same frame's cv2.calcHist row (or the first baseline)."""
-    lines = [f"{'size':6} {'content':8} {'impl':32} {'thr':>4} {'median ms':>10} {'vs cv2':>8}"]
-    for r in rows:
-        same = [b for b in rows if b["size"] == r["size"] and b["content"] == r["content"]]
-        base = next((b for b in same if b["impl"].startswith("cv2")), same[-1])
-        lines.append(f"{r['size']:6} {r['content']:8} {r['impl']:32} {r['threads']!s:>4} {r['ms']:10.3f} "
-                     f"{r['ms'] / base['ms']:7.2f}x")
-    return "\n".join(lines)
+    """The rows as :func:`interleave.table`, each with its ratio to the same group's first baseline row."""
+    return table(rows, ("size", "content"), lambda r: r["impl"].startswith("cv2"))
 
 
 def test_interleaved_cpu(size):

@@ -13,11 +13,14 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import graph_or_plain, sync, torch_or_skip
-from interleave import blas_threads, header
+from interleave import header, table
 from interleave import rounds as run_rounds
 
 import relvis_warp as rv
-from relvis_warp.bench import _torch_boost  # the baseline relvis bench times too
+from relvis_warp.bench import (
+    _torch_boost,  # the baseline relvis bench times too
+    blas_threads,
+)
 
 BETA = np.array([0.3, -0.2, 0.5])
 ANGLES = (0.1, 0.2, 0.3, 0.05, 0.1, 0.15)
@@ -153,10 +156,10 @@ def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.flo
     Returns rows ``{kernel, dtype, impl, threads, ms}``; relvis times a ``wp.array`` in and ``out=`` (no
     allocation), NumPy ``np.matmul(x, L.T, out=)`` and the allocating ``x @ L.T`` (BLAS at its default threads).
     """
-    from relvis_warp import _threads
+    from relvis_warp import parallel
 
     blas = blas_threads()
-    saved = _threads.cpu_threads()
+    saved = parallel.cpu_threads()
     rows = []
     try:
         for kernel in kernels:
@@ -180,7 +183,7 @@ def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.flo
                 contenders = {}
                 for t in threads:
                     def run(t=t, relvis=relvis):
-                        _threads.set_cpu_threads(t)
+                        parallel.set_cpu_threads(t)
                         relvis()
 
                     contenders[("relvis", t)] = run
@@ -196,19 +199,13 @@ def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.flo
                     rows.append(dict(kernel=kernel, dtype=np.dtype(dt).name, n=n, impl=impl, threads=t,
                                      ms=sec * 1e3))
     finally:
-        _threads.set_cpu_threads(saved)
+        parallel.set_cpu_threads(saved)
     return rows
 
 
 def format_rows(rows):
-    """A text table with each row's ratio to the same group's first NumPy row (the ``out=`` matmul)."""
-    lines = [f"{'kernel':9} {'dtype':8} {'n':>9} {'impl':38} {'thr':>4} {'median ms':>10} {'vs NumPy':>9}"]
-    for r in rows:
-        base = next(b for b in rows if b["kernel"] == r["kernel"] and b["dtype"] == r["dtype"]
-                    and b["impl"].startswith("numpy"))
-        lines.append(f"{r['kernel']:9} {r['dtype']:8} {r['n']:9d} {r['impl']:38} {r['threads']!s:>4} "
-                     f"{r['ms']:10.3f} {r['ms'] / base['ms']:8.2f}x")
-    return "\n".join(lines)
+    """The rows as :func:`interleave.table`, each with its ratio to the same group's first baseline row."""
+    return table(rows, ("kernel", "dtype"), lambda r: r["impl"].startswith("numpy"))
 
 
 def test_interleaved_cpu(n):

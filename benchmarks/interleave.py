@@ -8,7 +8,6 @@ machine state, and reports medians. Every contender is called once before timing
 
 from __future__ import annotations
 
-import glob
 import os
 import threading
 import time
@@ -16,6 +15,8 @@ import zlib
 from collections.abc import Callable
 
 import numpy as np
+
+from relvis_warp.bench import blas_threads
 
 PHONE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data", "phone-walk",
                      "video.mp4")
@@ -96,33 +97,6 @@ def table(rows: list[dict], keys: tuple[str, ...], base: Callable[[dict], bool])
         vals = " ".join(f"{r[k]!s:>10}" for k in keys)
         lines.append(f"{vals} {r['impl']:40} {r['threads']!s:>4} {r['ms']:10.3f} {ratio}")
     return "\n".join(lines)
-
-
-def blas_threads() -> int | None:
-    """Threads NumPy's BLAS may use (what ``x @ M.T`` runs on): from threadpoolctl when installed, else from the
-    OpenBLAS that NumPy's wheel bundles; None if neither tells."""
-    try:
-        from threadpoolctl import threadpool_info
-    except ImportError:
-        pass
-    else:
-        blas = [p["num_threads"] for p in threadpool_info() if p.get("user_api") == "blas"]
-        return blas[0] if blas else None
-    try:
-        import ctypes
-
-        libdir = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs")
-        for path in glob.glob(os.path.join(libdir, "*openblas*")):
-            lib = ctypes.CDLL(path)
-            for sym in ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
-                        "openblas_get_num_threads64_", "openblas_get_num_threads"):
-                f = getattr(lib, sym, None)
-                if f is not None:
-                    f.restype = ctypes.c_int
-                    return int(f())
-    except Exception:
-        return None
-    return None
 
 
 def parallelism(jobs: int = 2) -> float:

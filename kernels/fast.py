@@ -33,7 +33,7 @@ Launch plans (the public wrapper is ``relvis_warp.fast``)
 ----------------------------------------------------------
 * CPU (:data:`band_cpu`, in the Warp module :data:`CPU_MODULE`, so a CUDA load never builds it): the interior rows
   ``[3, H - 3)`` are cut into chunks (4 per thread; 1 for one thread), and one launch per CPU thread (prerecorded,
-  run side by side on ``relvis_warp._threads``' pool; a CPU launch releases the GIL) claims chunks from an atomic
+  run side by side on ``relvis_warp.parallel``' pool; a CPU launch releases the GIL) claims chunks from an atomic
   counter until none is left, so a thread that starts late (waking an idle core took 20 us typically and up to
   0.5 ms on the 2-core VM) or runs slowly takes fewer. Per row of a chunk:
 

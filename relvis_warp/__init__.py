@@ -9,7 +9,6 @@ first; see ``relvis_warp._arrays`` for the rule and the ways to keep Warp's outp
 
 # first: importing _arrays sets Warp's log level before any other module can start Warp
 from ._arrays import default_device, to_numpy  # isort: skip
-from ._threads import cpu_threads, set_cpu_threads
 from .camera import intrinsics, intrinsics_from_pixels, project_points, projection, projection4d, sensor_projection
 from .fast import FastDetector, default_capacity, fast
 from .frames import (
@@ -49,6 +48,7 @@ from .metric import (
     path_matrices,
     printed_polynomials,
 )
+from .parallel import cpu_threads, set_cpu_threads
 from .rotation import (
     dof_four_vector,
     plane_rotation,

@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from . import _threads
+from . import parallel
 from .errors import NotDifferentiableError
 
 FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
@@ -532,7 +532,7 @@ def row_launch(kernel, n: int, row: int, inputs, device) -> None:
     """Launch a flat row kernel over ``n`` elements, whose last three arguments are ``start``, ``n`` and ``chunk``:
     thread t covers elements ``[start + t * chunk, min(start + (t + 1) * chunk, n))``.
 
-    CPU: rows of ``row`` elements a thread, the rows split into :func:`relvis_warp._threads.bands` launched side by
+    CPU: rows of ``row`` elements a thread, the rows split into :func:`relvis_warp.parallel.bands` launched side by
     side on the package's thread pool (every band writes its own elements: the result does not depend on the
     thread count). CUDA: one element a thread, one launch."""
     if n == 0:
@@ -543,10 +543,10 @@ def row_launch(kernel, n: int, row: int, inputs, device) -> None:
         return
     chunk = max(1, row)
     rows = (n + chunk - 1) // chunk
-    parts = _threads.bands(rows)
+    parts = parallel.bands(rows)
     if len(parts) > 1:
-        _threads.ensure_loaded(kernel, dev)
-    _threads.run([partial(wp.launch, kernel, dim=r1 - r0, inputs=[*inputs, r0 * chunk, n, chunk], device=dev)
+        parallel.ensure_loaded(kernel, dev)
+    parallel.run([partial(wp.launch, kernel, dim=r1 - r0, inputs=[*inputs, r0 * chunk, n, chunk], device=dev)
                   for r0, r1 in parts])
 
 
@@ -819,19 +819,19 @@ def launch_bands(kernel, dim, inputs: Sequence, device, *, rows: bool) -> None:
 
     The cut is along the largest outer axis when it splits evenly enough (at least 4 items a band), else along
     ``d3``; bands have at least :data:`BAND_MIN_ELEMENTS` elements, at most
-    :func:`relvis_warp._threads.cpu_threads` of them. Every element is written by exactly the same arithmetic as
+    :func:`relvis_warp.parallel.cpu_threads` of them. Every element is written by exactly the same arithmetic as
     in one launch, so results do not depend on the thread count, bit for bit.
     """
     d = tuple(int(v) for v in dim)
     total = int(np.prod(d))
     if total == 0:
         return
-    parts = min(_threads.cpu_threads(), max(1, total // max(1, BAND_MIN_ELEMENTS)))
+    parts = min(parallel.cpu_threads(), max(1, total // max(1, BAND_MIN_ELEMENTS)))
     outer = max(range(3), key=lambda i: d[i])
     if parts > 1 and d[outer] < 4 * parts and d[3] >= 2 * parts:
-        axis, cuts = 3, _threads.bands(d[3], parts, min_size=2 if rows else 1)
+        axis, cuts = 3, parallel.bands(d[3], parts, min_size=2 if rows else 1)
     else:
-        axis, cuts = outer, _threads.bands(d[outer], parts)
+        axis, cuts = outer, parallel.bands(d[outer], parts)
 
     def band_args(s: int, e: int) -> tuple[tuple[int, ...], list]:
         if len(cuts) == 1:
@@ -846,8 +846,8 @@ def launch_bands(kernel, dim, inputs: Sequence, device, *, rows: bool) -> None:
 
     launches = [band_args(s, e) for s, e in cuts]
     if len(launches) > 1:
-        _threads.ensure_loaded(kernel, device)  # a module is loaded on this thread, never by several bands at once
-    _threads.run([partial(wp.launch, kernel, dim=bd, inputs=args, device=device) for bd, args in launches])
+        parallel.ensure_loaded(kernel, device)  # a module is loaded on this thread, never by several bands at once
+    parallel.run([partial(wp.launch, kernel, dim=bd, inputs=args, device=device) for bd, args in launches])
 
 
 def _flat_empty(shape, dt, device) -> wp.array:

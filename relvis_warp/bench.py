@@ -50,7 +50,7 @@ import numpy as np
 import warp as wp
 
 from ._arrays import init
-from ._threads import cpu_threads
+from .parallel import cpu_threads
 
 EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_INTERRUPT = 0, 1, 2, 130
 
@@ -239,8 +239,16 @@ def _commit() -> tuple[str | None, bool | None]:
         return None, None
 
 
-def _blas_threads() -> int | None:
-    """Threads of the OpenBLAS that NumPy's wheel bundles (what ``x @ M.T`` may use), or None if not found."""
+def blas_threads() -> int | None:
+    """Threads NumPy's BLAS may use (what ``x @ M.T`` runs on): from threadpoolctl when installed, else from the
+    OpenBLAS that NumPy's wheel bundles; None if neither tells."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        pass
+    else:
+        blas = [p["num_threads"] for p in threadpool_info() if p.get("user_api") == "blas"]
+        return blas[0] if blas else None
     try:
         import ctypes
 
@@ -760,7 +768,7 @@ def _vector_spec(ctx: _Ctx, kernel: str, n: int, dt: np.dtype) -> _Spec:
             hx = [a.numpy() if not ctx.cuda else x0.copy() for a in xs]  # CPU: views of the same buffers
             hout = np.empty_like(x0)
             Mt = M.astype(dt).T
-            bt = _blas_threads()
+            bt = blas_threads()
 
             def bstep(i):
                 np.matmul(hx[i % ring], Mt, out=hout)

@@ -19,7 +19,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from . import _threads
+from . import parallel
 from ._arrays import get_device, read_arg, resolve_device
 from .kernels import color as _k
 
@@ -183,11 +183,11 @@ def launch_nv12(y: wp.array, uv: wp.array, p: Nv12Params, out: wp.array, device,
         wp.launch(_k._nv12_to_bgr, dim=(oh, ow), inputs=[*args, 0, out, 1], device=device, stream=stream)
         return
     # bands of output rows side by side on the package's thread pool (integer arithmetic: any split, same bytes)
-    parts = min(_threads.cpu_threads(), max(1, oh * ow // CPU_BAND_PIXELS))
-    cuts = _threads.bands(oh, parts)
+    parts = min(parallel.cpu_threads(), max(1, oh * ow // CPU_BAND_PIXELS))
+    cuts = parallel.bands(oh, parts)
     if len(cuts) > 1:
-        _threads.ensure_loaded(_k._nv12_to_bgr, device)
-    _threads.run([partial(wp.launch, _k._nv12_to_bgr, dim=(r1 - r0, 1), inputs=[*args, r0, out, ow], device=device)
+        parallel.ensure_loaded(_k._nv12_to_bgr, device)
+    parallel.run([partial(wp.launch, _k._nv12_to_bgr, dim=(r1 - r0, 1), inputs=[*args, r0, out, ow], device=device)
                   for r0, r1 in cuts])
 
 

@@ -25,7 +25,7 @@ import math
 import numpy as np
 import warp as wp
 
-from . import _threads
+from . import parallel
 from ._arrays import Image, get_device, row_launch
 from .errors import warn
 from .kernels import fast as _k
@@ -77,7 +77,7 @@ def default_capacity(shape, nonmax: bool) -> int:
 
 
 def _check_threads(threads) -> int:
-    return _threads.cpu_threads() if threads is None else _threads.check_count(threads, "threads")
+    return parallel.cpu_threads() if threads is None else parallel.check_count(threads, "threads")
 
 
 def _check_capacity(max_keypoints, shape, nonmax: bool) -> int:
@@ -104,7 +104,7 @@ class FastDetector:
         device: where the state lives (default :func:`relvis_warp.default_device`).
         opencv_scores: True (default): the score column is OpenCV's response (0 without suppression); False:
             always the corner score.
-        threads: CPU threads a detection is split over (default ``relvis_warp._threads.cpu_threads()``, read
+        threads: CPU threads a detection is split over (default ``relvis_warp.parallel.cpu_threads()``, read
             here, when the detector is made; ignored on CUDA). The result does not depend on it.
 
     After :meth:`detect`, on the device: :attr:`keypoints` ``(capacity, 3)`` float32 ``(x, y, score)`` rows,
@@ -159,7 +159,7 @@ class FastDetector:
         # chunks of the interior rows [3, H - 3), claimed by the bands as they go (a few per band, so that a band
         # that starts late costs little); rows outside are never written (zero from here on)
         if H >= 7 and W >= 7:
-            rows = [3 + a for a, _ in _threads.bands(H - 6, 1 if T == 1 else _CHUNKS_PER_THREAD * T)] + [H - 3]
+            rows = [3 + a for a, _ in parallel.bands(H - 6, 1 if T == 1 else _CHUNKS_PER_THREAD * T)] + [H - 3]
         else:
             rows = [0, H]  # nothing to test (one chunk, no row scored)
         self._rows = wp.array(np.array(rows, np.int32), dtype=wp.int32, device=d)
@@ -174,7 +174,7 @@ class FastDetector:
         self._sync = wp.zeros(2, dtype=wp.int64, device=d)  # [chunks claimed, chunks finished], over all frames
         img = self._gray if C != 1 else self._code  # a placeholder for a gray frame: set per frame
         for k in (_k.band_cpu, _k.gray_cpu):
-            _threads.ensure_loaded(k, d)  # on this thread, before any band launches
+            parallel.ensure_loaded(k, d)  # on this thread, before any band launches
         with_score = int(self.nonmax or not self.opencv_scores)
         band = [wp.launch(_k.band_cpu, dim=1, device=d, record_cmd=True,
                           inputs=[img, H, W, self.threshold, int(self.nonmax), self._rows, self._code, self._bits,
@@ -184,10 +184,10 @@ class FastDetector:
                 for i in range(T)]
         gray = [wp.launch(_k.gray_cpu, dim=1, device=d, record_cmd=True,
                           inputs=[self._gray, C, self._gray, y0 * W, y1 * W])
-                for y0, y1 in (_threads.bands(H, T) if C != 1 else [])]
+                for y0, y1 in (parallel.bands(H, T) if C != 1 else [])]
         # the launches whose argument 0 is the frame (the gray conversion, or the bands of a gray frame)
         self._frame_cmds = gray or band
-        self._steps = [_threads.BandLaunches([[c] for c in cmds]) for cmds in (gray, band) if cmds]
+        self._steps = [parallel.BandLaunches([[c] for c in cmds]) for cmds in (gray, band) if cmds]
         self._pending = False  # True while a detect runs: one that stopped part-way leaves the state mid-frame
 
     def _frame(self, frame) -> wp.array:

@@ -12,7 +12,7 @@ from functools import partial
 import numpy as np
 import warp as wp
 
-from . import _threads
+from . import parallel
 from ._arrays import Image, get_device, read_arg, row_launch, to_numpy
 from .kernels import frame_pass as _fp
 from .kernels import sensor_map as _sm
@@ -350,10 +350,10 @@ def green_ratio(maps, order: str = "bgr", *, device=None):
     g, d = order.index("g"), img.device
     if d.is_cpu:
         # row bands side by side, each counting into its own row of ``counts`` (summed in band order)
-        parts = _threads.bands(h)
+        parts = parallel.bands(h)
         counts = wp.zeros((len(parts), m), dtype=wp.int64, device=d)
-        _threads.ensure_loaded(_sm._green_count, d)
-        _threads.run([partial(wp.launch, _sm._green_count, dim=(m, r1 - r0), device=d,
+        parallel.ensure_loaded(_sm._green_count, d)
+        parallel.run([partial(wp.launch, _sm._green_count, dim=(m, r1 - r0), device=d,
                               inputs=[img.flat, npix, c, g, counts[j], r0 * w, w]) for j, (r0, r1) in enumerate(parts)])
         ratio = counts.numpy().sum(0) / npix
     else:
@@ -448,7 +448,7 @@ class FramePass:
         self.hist_N = wp.zeros((c, 256), dtype=wp.int64, device=d)
         self.map_hist = wp.zeros((m, c, 256), dtype=wp.int64, device=d)
         self.green = wp.zeros(mm, dtype=wp.int64, device=d)
-        self._threads = _threads.cpu_threads() if threads is None else _threads.check_count(threads, "threads")
+        self._threads = parallel.cpu_threads() if threads is None else parallel.check_count(threads, "threads")
         self._tiled = not d.is_cpu or _tiled_on_cpu
         if self._tiled:
             self._setup_tiled(_block_dim, _blocks_per_sm, _replicas)
@@ -456,12 +456,12 @@ class FramePass:
             self._setup_bands()
 
     def _setup_bands(self):
-        """CPU: the frame's rows in bands (one per CPU thread, :func:`relvis_warp._threads.bands`), each band a
+        """CPU: the frame's rows in bands (one per CPU thread, :func:`relvis_warp.parallel.bands`), each band a
         recorded launch with its own partial counters, then ``_joint`` and ``_end`` sum them in band order (so
         every result is independent of the thread count)."""
         d, (h, w, c), m = self._device, self._shape, self._n_maps
         mm = max(m, 1)
-        parts = _threads.bands(h, self._threads)
+        parts = parallel.bands(h, self._threads)
         nb = len(parts)
         self._green_on = int(c >= 3 and m > 0)
         nj = _fp.JOINT_REPLICAS * _fp.JOINT_BINS if self._green_on else 1
@@ -475,10 +475,10 @@ class FramePass:
         self._f2 = wp.zeros((256, 256) if self._green_on else (1, 1), dtype=wp.int32, device=d)
         kern = _fp.BANDS[(self._wdt, c)]
         for k in (kern, _fp._begin):
-            _threads.ensure_loaded(k, d)
+            parallel.ensure_loaded(k, d)
         row = w * c
         _, half, magic = _display_args(self._k, self._wdt)
-        self._bands = _threads.BandLaunches([[wp.launch(kern, dim=1, device=d, record_cmd=True, inputs=[
+        self._bands = parallel.BandLaunches([[wp.launch(kern, dim=1, device=d, record_cmd=True, inputs=[
             self._frame, r0 * row, r1 * row, self._green_on, self.state, self.prev, self._ring, self.acc, self.lut, m,
             int(self.write_maps), self._maps, self._mode, self._denom, half, magic, int(self.write_view), self._view,
             self._hist32[j], self._histn32[j], self._j1[j], self._j2[j], self._bflags[j]])] for j, (r0, r1) in

@@ -17,7 +17,7 @@ from functools import cache, partial
 import numpy as np
 import warp as wp
 
-from . import _threads
+from . import parallel
 from ._arrays import Call, read_arg, wp_scalar
 from .kernels import histogram as _k
 
@@ -195,21 +195,21 @@ def _histogram_cpu(img2, words, mask2, has_mask, res, T, C, n, nf, bins, lo, hi,
 
     units = ngroups if ngroups else npix
     kernel = _k.CPU[(T, C)]
-    parts = min(_threads.cpu_threads(), max(1, nf * n * np.dtype(wp.dtype_to_numpy(T)).itemsize // CPU_BAND_BYTES))
+    parts = min(parallel.cpu_threads(), max(1, nf * n * np.dtype(wp.dtype_to_numpy(T)).itemsize // CPU_BAND_BYTES))
     if parts > 1 and nf >= parts and (nf % parts == 0 or nf >= 4 * parts):
-        cuts = _threads.bands(nf, parts)
+        cuts = parallel.bands(nf, parts)
         scratch = np.zeros((1, nf, reps * nb), np.int64)
         w = wp.array(scratch[0], dtype=wp.int64, device=dev, copy=False)
         launches = [(f1 - f0, inputs(f0, f1, 0, units, True, _rows(w, f0, f1))) for f0, f1 in cuts]
     else:
-        cuts = _threads.bands(units, parts)
+        cuts = parallel.bands(units, parts)
         scratch = np.zeros((len(cuts), nf, reps * nb), np.int64)
         launches = [(nf, inputs(0, nf, u0, u1, j == len(cuts) - 1,
                                 wp.array(scratch[j], dtype=wp.int64, device=dev, copy=False)))
                     for j, (u0, u1) in enumerate(cuts)]
     if len(launches) > 1:
-        _threads.ensure_loaded(kernel, dev)
-    _threads.run([partial(wp.launch, kernel, dim=d, inputs=a, device=dev) for d, a in launches])
+        parallel.ensure_loaded(kernel, dev)
+    parallel.run([partial(wp.launch, kernel, dim=d, inputs=a, device=dev) for d, a in launches])
     # bands and replicas summed in int64: any order gives the same counts
     np.sum(scratch.reshape(-1, nf, reps, nb), axis=(0, 2), out=res.dev.numpy().reshape(nf, nb))
 

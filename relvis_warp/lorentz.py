@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from . import _plans
+from . import launch_plan
 from ._arrays import Call, contiguous_view, vec_type, wp_scalar
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _k
@@ -157,10 +157,10 @@ def boost(x, beta, *, active: bool = False, check: bool = True, return_valid: bo
     res = call.output((4,), out=out)
     T = wp_scalar(call.dtype)
     sign = T(-1.0 if active else 1.0)
-    nthreads = _plans.strided_plan(call, "x", ("beta",), _kern(call).strided_blocks)
+    nthreads = launch_plan.strided_plan(call, "x", ("beta",), _kern(call).strided_blocks)
     if nthreads:
         # one velocity, contiguous vectors: a fixed grid loops over them (the CUDA default, benchmarks/NOTES.md)
-        _plans.launch_strided(call, _kern(call).boost_strided, "x", res, [call.view("beta"), sign], nthreads)
+        launch_plan.launch_strided(call, _kern(call).boost_strided, "x", res, [call.view("beta"), sign], nthreads)
         return _finish(call, res, "beta", return_valid)
     const = call.broadcast_in_rows("beta")
     if call.device.is_cpu:

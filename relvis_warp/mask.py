@@ -30,7 +30,7 @@ from functools import lru_cache, partial
 import numpy as np
 import warp as wp
 
-from . import _threads
+from . import parallel
 from ._arrays import Call, read_arg, to_numpy, wp_scalar
 from ._validate import number_pair
 from .kernels import mask as _k
@@ -251,11 +251,11 @@ def _rows(a: wp.array, r0: int, r1: int) -> wp.array:
 def _run_row_bands(kernel, h: int, row_values: int, inputs, device) -> None:
     """Launch a CPU row kernel (one thread a row) over ``h`` rows as bands side by side on the package's thread
     pool; ``inputs(r0, r1)`` gives the launch arguments of rows ``[r0, r1)``."""
-    parts = min(_threads.cpu_threads(), max(1, h * row_values // CPU_BAND_VALUES))
-    cuts = _threads.bands(h, parts)
+    parts = min(parallel.cpu_threads(), max(1, h * row_values // CPU_BAND_VALUES))
+    cuts = parallel.bands(h, parts)
     if len(cuts) > 1:
-        _threads.ensure_loaded(kernel, device)
-    _threads.run([partial(wp.launch, kernel, dim=(r1 - r0, 1), inputs=inputs(r0, r1), device=device)
+        parallel.ensure_loaded(kernel, device)
+    parallel.run([partial(wp.launch, kernel, dim=(r1 - r0, 1), inputs=inputs(r0, r1), device=device)
                   for r0, r1 in cuts])
 
 

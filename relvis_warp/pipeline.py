@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from ._arrays import get_device, to_numpy
-from ._threads import cpu_threads
 from .errors import InputError, RelvisError, RelvisWarning
 from .io.imu import ImuLog
 from .io.sync import StreamAligner, align
+from .parallel import cpu_threads
 from .records import GROUPS, RecordWriter, columns, video_id
 from .stream import FrameStream
 

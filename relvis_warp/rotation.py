@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _plans
+from . import launch_plan
 from . import lorentz as _lz
 from ._arrays import Call, to_numpy, wp_scalar
 from ._validate import raise_if_invalid
@@ -100,11 +100,12 @@ def rotate4d(x, psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
     call = Call(device, {"x": (x, (4,))} | {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
     if all(int(np.prod(call.args[n].batch)) == 1 for n in _ANG):
-        nthreads = _plans.strided_plan(call, "x", _ANG, _kern(call).strided_blocks)
+        nthreads = launch_plan.strided_plan(call, "x", _ANG, _kern(call).strided_blocks)
         if nthreads:
             # contiguous vectors: one launch, the matrix in registers (no R array, no zero-translation upload)
             res = call.output((4,), out=out)
-            _plans.launch_strided(call, _kern(call).rotate4d_strided, "x", res, [call.view(n) for n in _ANG], nthreads)
+            launch_plan.launch_strided(call, _kern(call).rotate4d_strided, "x", res, [call.view(n) for n in _ANG],
+                                       nthreads)
             return res.result()
         R = rotation4d(*(call.args[n].dev for n in _ANG), device=call.device)
         return _lz.transform(x, R.reshape((4, 4)) if R.ndim == 2 else R, out=out, device=call.device)

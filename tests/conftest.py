@@ -156,9 +156,21 @@ def tol(dtype):
 @pytest.fixture(params=[1, 2, 7], ids=lambda n: f"threads{n}")
 def cpu_threads(request):
     """Run a test with 1, 2 and 7 CPU threads (7 divides no test's row count): results must not change."""
-    from relvis_warp import _threads
+    from relvis_warp import parallel
 
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(request.param)
+    old = parallel.cpu_threads()
+    parallel.set_cpu_threads(request.param)
     yield request.param
-    _threads.set_cpu_threads(old)
+    parallel.set_cpu_threads(old)
+
+
+def one_thread(fn):
+    """``fn()`` with one CPU thread: the single-launch result every band split must reproduce."""
+    from relvis_warp import parallel
+
+    old = parallel.cpu_threads()
+    parallel.set_cpu_threads(1)
+    try:
+        return fn()
+    finally:
+        parallel.set_cpu_threads(old)

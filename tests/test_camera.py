@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 import test_lorentz
 import warp as wp
-from conftest import DATA, poison, tol
-from test_lorentz import one_thread
+from conftest import DATA, one_thread, poison, tol
 
 import relvis_warp as rv
 from relvis_warp import camera as cam

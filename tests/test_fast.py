@@ -12,7 +12,7 @@ import pytest
 import warp as wp
 from conftest import DATA
 
-from relvis_warp import _threads
+from relvis_warp import parallel
 from relvis_warp.errors import RelvisWarning
 from relvis_warp.fast import FastDetector, default_capacity, fast
 
@@ -336,10 +336,10 @@ THREADS = [1, 2, 7]  # 7 threads (28 chunks of rows) divide none of the interior
 @pytest.fixture(params=THREADS, ids=[f"threads{n}" for n in THREADS])
 def fast_threads(request):
     """The package's CPU thread count for the test (FastDetector reads it when made), restored afterwards."""
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(request.param)
+    old = parallel.cpu_threads()
+    parallel.set_cpu_threads(request.param)
     yield request.param
-    _threads.set_cpu_threads(old)
+    parallel.set_cpu_threads(old)
 
 
 def tiled(img, t, nonmax, **kw):
@@ -371,7 +371,7 @@ def test_bands_smoke(fast_threads):
     kps, count = det.detect(np.zeros((64, 90), np.uint8))
     assert kps.shape == (det.capacity, 3) and count.shape == (1,) and det.counts() == (0, 0)
     assert FastDetector((64, 90), device="cpu", threads=3).threads == 3  # the keyword wins over the setting
-    _threads.set_cpu_threads(fast_threads % 7 + 1)
+    parallel.set_cpu_threads(fast_threads % 7 + 1)
     assert det.threads == fast_threads  # read when the detector was made
 
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 import warp as wp
-from conftest import DEVICES, poison, tol
+from conftest import DEVICES, one_thread, poison, tol
 
 import relvis_warp as rv
-from relvis_warp import _plans
+from relvis_warp import launch_plan
 
 ETA = np.diag([1.0, -1.0, -1.0, -1.0])
 EPS = {np.float32: np.finfo(np.float32).eps, np.float64: np.finfo(np.float64).eps}
@@ -171,30 +171,30 @@ def test_boost_strided_plan(device, dtype, rng, monkeypatch, n):
     """The grid-stride kernel (forced on the CPU too) gives the per-vector kernel's results for any size."""
     beta = random_beta(rng, 1)[0].astype(dtype)
     x = (rng.normal(size=(n, 4)) * 3).astype(dtype)
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     out = poison((n, 4), dtype)
     got = rv.boost(x, beta, out=out, device=device)
     assert got is out
     ref = x.astype(np.float64) @ ref_boost_matrix(beta).T
     np.testing.assert_allclose(got, ref, atol=gamma_tol(dtype, beta) * np.abs(x).max() * 4, rtol=0)
     # the same velocity once per vector takes the per-vector (boost_vec) kernel: the same arithmetic
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "rows")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "rows")
     per_vector = rv.boost(x, np.repeat(beta[None], n, axis=0), device=device)
     same_on_cpu(device, got, per_vector, dtype)
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     np.testing.assert_array_equal(rv.boost(x, beta, active=True, device=device),
                                   rv.boost(x, -beta, device=device))
 
 
 def test_boost_strided_plan_in_place_batches_and_kinds(device, rng, monkeypatch):
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     beta = np.array([0.3, -0.5, 0.2], np.float32)
     x = rng.normal(size=(3, 7, 11, 4)).astype(np.float32)  # a contiguous batch that merges to one dimension
     want = rv.boost(x, beta, device=device)
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "rows")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "rows")
     per_vector = rv.boost(x, np.broadcast_to(beta, (3, 7, 11, 3)).copy(), device=device)
     same_on_cpu(device, want, per_vector, np.float32)
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     # out aliasing x: each step reads its vectors before writing them
     wx = wp.array(x, dtype=wp.float32, device=device)
     wb = wp.array(beta, dtype=wp.float32, device=device)
@@ -208,7 +208,7 @@ def test_boost_strided_plan_in_place_batches_and_kinds(device, rng, monkeypatch)
 
 
 def test_boost_strided_plan_invalid_velocity(device, monkeypatch):
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     x = np.ones((300, 4))
     for bad in ([1.0, 0.0, 0.0], [np.nan, 0.0, 0.0], [0.0, np.inf, 0.0]):
         y, valid = rv.boost(x, bad, check=False, return_valid=True, device=device)
@@ -220,7 +220,7 @@ def test_plan_choice(device, monkeypatch):
     from relvis_warp._arrays import Call
 
     def plan(x, beta):
-        return _plans.strided_plan(Call(device, {"x": (x, (4,)), "beta": (beta, (3,))}), "x", ("beta",), 4)
+        return launch_plan.strided_plan(Call(device, {"x": (x, (4,)), "beta": (beta, (3,))}), "x", ("beta",), 4)
 
     x = np.zeros((1000, 4))
     one = np.array([0.1, 0.2, 0.3])
@@ -228,7 +228,7 @@ def test_plan_choice(device, monkeypatch):
     sms = wp.get_device(device).sm_count if cuda else 0
     assert plan(x, one) == (min(1000, sms * 4 * 256) if cuda else 0)
     assert plan(x, np.zeros((1000, 3))) == 0  # a velocity per vector
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     assert plan(x, one) == (min(1000, sms * 4 * 256) if cuda else 61)
     assert plan(x, np.zeros((1, 1, 3))) > 0  # one velocity in any number of size-1 dims
     # strided host vectors: uploaded contiguous to CUDA, viewed in place (strided: the row kernels) on the CPU
@@ -236,7 +236,7 @@ def test_plan_choice(device, monkeypatch):
     assert plan(np.zeros((7, 2, 4))[:, 0], one) == (7 if cuda else 0)
     assert plan(np.zeros((0, 4)), one) == 0
     assert plan(x, np.zeros((1000, 3))) == 0
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "rows")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "rows")
     assert plan(x, one) == 0
 
 
@@ -631,17 +631,6 @@ def band_min(request, monkeypatch):
         monkeypatch.setattr(_arrays, "BAND_MIN_ELEMENTS", request.param)
     return _arrays.BAND_MIN_ELEMENTS
 
-
-def one_thread(fn):
-    """``fn()`` with one CPU thread: the single-launch result every band split must reproduce."""
-    from relvis_warp import _threads
-
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(1)
-    try:
-        return fn()
-    finally:
-        _threads.set_cpu_threads(old)
 
 
 # (x batch, beta batch): one velocity, a velocity per vector, broadcasts along outer axes and along rows

@@ -10,7 +10,7 @@ the rounding rule applied to the kernel's own float32 output (and to within 1 of
 import numpy as np
 import pytest
 import warp as wp
-from conftest import poison, tol
+from conftest import one_thread, poison, tol
 
 from relvis_warp import mask as mk
 
@@ -382,16 +382,6 @@ def band_values(request, monkeypatch):
         monkeypatch.setattr(mk, "CPU_BAND_VALUES", request.param)
     return mk.CPU_BAND_VALUES
 
-
-def one_thread(fn):
-    from relvis_warp import _threads
-
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(1)
-    try:
-        return fn()
-    finally:
-        _threads.set_cpu_threads(old)
 
 
 @pytest.mark.requires_cpu

@@ -13,7 +13,7 @@ from math import comb
 import numpy as np
 import pytest
 import warp as wp
-from conftest import poison, tol
+from conftest import one_thread, poison, tol
 
 from relvis_warp import metric as m
 
@@ -405,15 +405,11 @@ def ref_paths_symbolic(sp, S, X, Y, Z):
 
 def test_bands_any_thread_count(rng, cpu_threads):
     """CPU bands of the element kernels (1, 2 or 7 threads) give the single-launch values bit for bit."""
-    from relvis_warp import _threads
-
     p = rng.normal(size=(2, 60007, 4))
-    got = (m.metric_product(p, device="cpu"), m.metric_surface(p, "det", device="cpu"))
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(1)
-    try:
-        want = (m.metric_product(p, device="cpu"), m.metric_surface(p, "det", device="cpu"))
-    finally:
-        _threads.set_cpu_threads(old)
+
+    def run():
+        return m.metric_product(p, device="cpu"), m.metric_surface(p, "det", device="cpu")
+
+    got, want = run(), one_thread(run)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)

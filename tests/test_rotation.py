@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import test_lorentz
 import warp as wp
-from conftest import poison, tol
-from test_lorentz import STRIDED_SIZES, one_thread, random_beta, same_on_cpu
+from conftest import one_thread, poison, tol
+from test_lorentz import STRIDED_SIZES, random_beta, same_on_cpu
 
 import relvis_warp as rv
-from relvis_warp import _plans
+from relvis_warp import launch_plan
 
 # Eq. 27 as printed, in the paper's (x, y, z, zeta) index order
 
@@ -120,18 +120,18 @@ def test_rotate4d_strided_plan(device, dtype, rng, monkeypatch, n):
     """One angle set: the grid-stride kernel (forced on the CPU too) gives the rotation4d + transform results."""
     x = (rng.normal(size=(n, 4)) * 3).astype(dtype)
     ang = rng.uniform(-np.pi, np.pi, 6).astype(dtype)
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     out = poison((n, 4), dtype)
     got = rv.rotate4d(x, *ang, out=out, device=device)
     assert got is out
     ref = x.astype(np.float64) @ ref_rotation4d(*ang).T
     np.testing.assert_allclose(got, ref, atol=tol(dtype)[1] * 50 * 3, rtol=0)
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "rows")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "rows")
     same_on_cpu(device, got, rv.rotate4d(x, *ang, device=device), dtype)
 
 
 def test_rotate4d_strided_plan_device_angles_in_place(device, rng, monkeypatch):
-    monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+    monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
     a6 = (0.1, -0.2, 0.3, 0.4, 0.5, 0.6)
     x = rng.normal(size=(4, 9, 13, 4)).astype(np.float32)
     ang = [wp.array(np.array([a], np.float32), dtype=wp.float32, device=device) for a in a6]
@@ -145,9 +145,9 @@ def test_rotate4d_strided_plan_device_angles_in_place(device, rng, monkeypatch):
     for angles, shape in [([np.float32(v) for v in a6], (13, 4)), ([[[v]] for v in a6], (1, 13, 4))]:
         got = rv.rotate4d(x[0, 0], *angles, device=device)
         assert got.shape == shape
-        monkeypatch.setattr(_plans, "FORCE_PLAN", "rows")
+        monkeypatch.setattr(launch_plan, "FORCE_PLAN", "rows")
         same_on_cpu(device, got, rv.rotate4d(x[0, 0], *angles, device=device), np.float32)
-        monkeypatch.setattr(_plans, "FORCE_PLAN", "strided")
+        monkeypatch.setattr(launch_plan, "FORCE_PLAN", "strided")
 
 
 def test_temporal_angles(device, dtype, rng):

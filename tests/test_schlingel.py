@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import warp as wp
-from conftest import poison, tol
+from conftest import one_thread, poison, tol
 
 import relvis_warp as rv
 from relvis_warp import schlingel as S
@@ -324,19 +324,14 @@ def test_bad_atol(device, atol, exc):
 def test_bands_any_thread_count(rng, cpu_threads, shape):
     """CPU bands (1, 2 or 7 threads; the flat batch is cut along its vectors, the (3, n) one too: 3 rows are too few
     to cut) give the single-launch values bit for bit; NaN points and exact zeros included."""
-    from relvis_warp import _threads
-
     x = rng.normal(size=shape + (4,))
     x[..., ::97, 1:3] = 0.0
     x[..., ::101, 2] = np.nan
-    got = [S.schlingel_project(x, device="cpu"), S.schlingel_plane(x, "E3", device="cpu"),
-           S.schlingel_membership(x, device="cpu"), S.schlingel_dominant(x, device="cpu")]
-    old = _threads.cpu_threads()
-    _threads.set_cpu_threads(1)
-    try:
-        want = [S.schlingel_project(x, device="cpu"), S.schlingel_plane(x, "E3", device="cpu"),
+
+    def run():
+        return [S.schlingel_project(x, device="cpu"), S.schlingel_plane(x, "E3", device="cpu"),
                 S.schlingel_membership(x, device="cpu"), S.schlingel_dominant(x, device="cpu")]
-    finally:
-        _threads.set_cpu_threads(old)
+
+    got, want = run(), one_thread(run)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)

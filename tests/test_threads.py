@@ -1,4 +1,4 @@
-"""The CPU thread setting and the row-band pool (relvis_warp._threads)."""
+"""The CPU thread setting and the row-band pool (relvis_warp.parallel)."""
 
 import os
 import subprocess
@@ -8,7 +8,7 @@ import threading
 import pytest
 
 import relvis_warp as rv
-from relvis_warp import _threads as T
+from relvis_warp import parallel as T
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 7, 13, 1080])

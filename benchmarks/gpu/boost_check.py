@@ -2,7 +2,7 @@
 
 For each kernel and dtype (float32, float64) it times, on cuda:0 by default:
 
-* ``rows``: the kernels CUDA used before the grid-stride plan (forced with ``relvis_warp._plans.FORCE_PLAN =
+* ``rows``: the kernels CUDA used before the grid-stride plan (forced with ``relvis_warp.launch_plan.FORCE_PLAN =
   "rows"``): boost's per-vector kernel; rotate4d's rotation4d + transform (a matrix launch, a zero-translation
   upload and the affine kernel),
 * ``strided``: the default plan (one velocity / angle set, contiguous vectors: a fixed grid of SMs x blocks x 256
@@ -33,7 +33,7 @@ import warp as wp
 from relvis_warp.kernels.lorentz import KERNELS
 
 import relvis_warp as rv
-from relvis_warp import _plans
+from relvis_warp import launch_plan
 from relvis_warp._arrays import Call
 
 BETA = (0.3, -0.4, 0.5)
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
         beta = wp.array(np.array(BETA, dt), dtype=wdt, device=device)
         ang = [wp.array(np.array([a], dt), dtype=wdt, device=device) for a in ANGLES]
         call = Call(device, {"x": (x, (4,)), "beta": (beta, (3,))})
-        grid = _plans.strided_plan(call, "x", ("beta",), KERNELS[wdt].strided_blocks)
+        grid = launch_plan.strided_plan(call, "x", ("beta",), KERNELS[wdt].strided_blocks)
         print(f"  default plan for one velocity here: {f'grid-stride, {grid} threads' if grid else 'row kernels'}")
         steps = {
             "boost": lambda x=x, out=out, beta=beta: rv.boost(x, beta, out=out, check=False),
@@ -140,13 +140,13 @@ def main(argv=None) -> int:
         for kernel, step in steps.items():
             results, times = {}, {}
             for plan in ("rows", "strided"):
-                _plans.FORCE_PLAN = plan if device.is_cpu or plan == "rows" else None  # the default plan on CUDA
+                launch_plan.FORCE_PLAN = plan if device.is_cpu or plan == "rows" else None  # the default plan on CUDA
                 try:
                     times[plan] = t = _time(step, device, args.batch, args.repeats)
                     step()
                     results[plan] = out.numpy().copy()
                 finally:
-                    _plans.FORCE_PLAN = None
+                    launch_plan.FORCE_PLAN = None
                 rel = "" if plan == "rows" else f"{times['rows'] / t:7.2f}x"
                 print(f"{kernel:8} {dt.__name__:8} {plan:8} {t * 1e3:9.4f} {moved / t / 1e9:8.1f} "
                       f"{100.0 * t_copy / t:7.1f} {rel:>8}")
