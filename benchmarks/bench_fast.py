@@ -28,7 +28,7 @@ import warp as wp
 from conftest import graph_or_plain, sync
 
 from relvis_warp import parallel
-from relvis_warp.fast import FastDetector, fast
+from relvis_warp.corners import FastDetector, fast
 
 cv2 = pytest.importorskip("cv2")
 

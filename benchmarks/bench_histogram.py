@@ -22,7 +22,7 @@ from conftest import graph_or_plain, sync, torch_or_skip
 from interleave import header, real_frames, table
 from interleave import rounds as run_rounds
 
-from relvis_warp.histogram import histogram
+from relvis_warp.histograms import histogram
 
 FRAMES = {"720p": (720, 1280), "1080p": (1080, 1920), "4K": (2160, 3840)}
 SIZES = [s for s in os.environ.get("RELVIS_BENCH_FRAMES", ",".join(FRAMES)).split(",") if s]

@@ -1,0 +1,18 @@
+"""relvis-warp's Warp kernels and ``wp.func`` helpers (no validation, no allocation: that is ``relvis_warp``'s job).
+
+One registration style, in every module:
+
+* ``_build(*key)`` defines the module's ``@wp.kernel`` objects (and the ``@wp.func`` helpers that depend on the
+  key) for one specialisation and returns them in a ``types.SimpleNamespace`` under public names;
+* ``KERNELS = KernelTable(_build, keys=...)`` (:mod:`relvis_warp.kernels.registry`) is the module's one table. Its
+  key is the specialisation: the Warp scalar type (``KERNELS[wp.float32]``), a tuple such as ``(dtype, channels)``,
+  or ``()`` for a module without one. Keys listed at import are compiled-for up front (every dtype overload);
+  keys that carry a runtime size (a tile's replica count, a block's shared-memory plan) are built on first lookup
+  and kept;
+* module-level names are constants (``UPPER_CASE``) and ``@wp.func`` helpers that other kernel modules share; no
+  ``@wp.kernel`` lives at module level, and nothing outside a module touches its ``_private`` names.
+
+The public layer reaches a kernel only as ``KERNELS[key].name``. Helpers used by more than one module live once:
+:mod:`.common` (flat batch indexing, NaN-filled matrices), :mod:`.swar` (byte lanes in a uint64),
+:mod:`.superimpose` (the Eq. 48 window bookkeeping), :mod:`.sensor_map` (the strict-green test, map histograms).
+"""

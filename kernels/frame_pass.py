@@ -31,7 +31,7 @@ CUDA (``_begin_tiled``, then :func:`pass_words`): two launches, designed for the
   prev, the ring slot and N (4 uint16 as one uint64) are read and written 4 lanes at a time (``__vabsdiffu4``,
   ``__vadd2``/``__vsub2``: exact modular uint16 lanes, as the scalar code); the view of N is 4 bytes (``__vminu2``
   and one byte permute for "saturate"); both histograms count with one shared-memory atomic per byte on ``R``
-  replica columns (:func:`relvis_warp.kernels.histogram.accumulator`, no block barrier per value); each map image
+  replica columns (:func:`relvis_warp.kernels.histograms.accumulator`, no block barrier per value); each map image
   gets one 32-bit store per word: one shared load of ``tab`` per byte serves 4 maps, a 4 x 4 byte transpose gives
   the 4 output words.
 * Green counts without table lookups of the other channels: every Eq. 56 table is monotone in v (non-decreasing
@@ -56,7 +56,7 @@ from functools import cache
 import warp as wp
 
 from . import swar as S
-from .histogram import MODE_DIRECT, accumulator
+from .histograms import MODE_DIRECT, accumulator
 from .sensor_map import (
     block_sync,
     byte_perm,

@@ -10,7 +10,7 @@ first; see ``relvis_warp._arrays`` for the rule and the ways to keep Warp's outp
 # first: importing _arrays sets Warp's log level before any other module can start Warp
 from ._arrays import default_device, to_numpy  # isort: skip
 from .camera import intrinsics, intrinsics_from_pixels, project_points, projection, projection4d, sensor_projection
-from .fast import FastDetector, default_capacity, fast
+from .corners import FastDetector, default_capacity, fast
 from .frames import (
     FramePass,
     Superimposer,
@@ -22,7 +22,7 @@ from .frames import (
     sensor_map,
     superimpose,
 )
-from .histogram import histogram, histogram_peaks
+from .histograms import histogram, histogram_peaks
 from .lorentz import (
     boost,
     boost_matrix,

@@ -7,7 +7,7 @@ One run measures, in order:
    memory; on the CPU a host memory probe (``np.copyto`` single-threaded, and split over the CPU's threads).
 2. Each kernel family at the chosen sizes: ``boost``, ``rotate4d`` (four-vectors), and on uint8 RGB frames the
    superimpose step (:meth:`Superimposer.update`, k = 4), ``histogram``, sensor maps (3 and 12 maps), the fused
-   pass (:meth:`FramePass.update`, k = 4, 3 maps written) and FAST when ``relvis_warp.fast`` exists.
+   pass (:meth:`FramePass.update`, k = 4, 3 maps written) and FAST when ``relvis_warp.corners`` exists.
    Each row: median time and spread (IQR, min, max) over the repeats, the minimal bytes moved (``bytes_*`` below),
    GB/s, % of the same run's device-copy ceiling, and a baseline (NumPy / OpenCV on the CPU, PyTorch on CUDA
    when torch has CUDA, else NumPy / OpenCV on the host) with ratio = baseline time / relvis time (> 1: faster).
@@ -881,7 +881,7 @@ def _superimpose_spec(ctx: _Ctx, label: str, h: int, w: int) -> _Spec:
 
 
 def _histogram_spec(ctx: _Ctx, label: str, h: int, w: int) -> _Spec:
-    from .histogram import histogram
+    from .histograms import histogram
 
     shape = (h, w, CHANNELS)
     n = h * w * CHANNELS

@@ -12,7 +12,7 @@ Per frame, on the device (``step``):
    stream, so the upload of frame i + 1 overlaps the work of frame i;
 2. :class:`relvis_warp.frames.FramePass`: the sliding-window N_k (Eq. 48), lambda and the map tables (Eq. 55-56),
    the histograms of the frame, of N_k's uint8 view and of every map, the strict-green counts, and the view itself;
-3. FAST-9 (:class:`relvis_warp.fast.FastDetector`) on the frame and on N_k's view, if asked for;
+3. FAST-9 (:class:`relvis_warp.corners.FastDetector`) on the frame and on N_k's view, if asked for;
 4. the frame's results into row ``slot`` of the history (a device counter, so the step's launches never change).
 
 On CUDA steps 2-4 are one CUDA graph, captured after the first frame (which compiles the kernels) for each input
@@ -31,9 +31,9 @@ import numpy as np
 import warp as wp
 
 from ._arrays import Image, get_device
-from .fast import FastDetector
+from .corners import FastDetector
 from .frames import FramePass, sensor_map
-from .histogram import histogram_peaks
+from .histograms import histogram_peaks
 from .kernels import stream as _k
 
 #: channel names of the records by frame layout (``order`` of the frames; one channel is grey)

@@ -156,7 +156,7 @@ def test_imu_gap_longer_than_a_frame_is_flagged(tmp_path, rng):
 
 
 def test_features_and_correspondence_in_the_records(tmp_path):
-    from relvis_warp.fast import fast
+    from relvis_warp.corners import fast
     from relvis_warp.io.synthetic import SyntheticScene
 
     scene = SyntheticScene(width=320, height=180, n_frames=6, device="cpu")

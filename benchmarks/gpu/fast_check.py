@@ -38,7 +38,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=50)
     p.add_argument("--json")
     a = p.parse_args(argv)
-    from relvis_warp.fast import FastDetector
+    from relvis_warp.corners import FastDetector
 
     w, h = (int(v) for v in a.size.split("x"))
     img = scene(h, w)

@@ -7,8 +7,8 @@ OUT="${OUT:-/tmp/relvis-out}"; mkdir -p "$OUT"; export PYTHONUNBUFFERED=1 RELVIS
 DATA="${DATA:-.gpu/data}"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader | tee "$OUT/card.txt"
 timeout "${T_TESTS:-170}" python3 -m pytest tests/test_stream.py tests/test_frame_pass.py tests/test_pipeline.py \
-  tests/test_frames.py tests/test_fast.py tests/test_mask.py tests/test_schlingel.py tests/test_swar.py \
-  tests/test_histogram.py tests/test_lorentz.py -q -p no:cacheprovider -ra \
+  tests/test_frames.py tests/test_corners.py tests/test_mask.py tests/test_schlingel.py tests/test_swar.py \
+  tests/test_histograms.py tests/test_lorentz.py -q -p no:cacheprovider -ra \
   --maxfail=25 > "$OUT/tests.txt" 2>&1
 grep -E "^(FAILED|ERROR)" "$OUT/tests.txt" | cut -c1-160 | head -25; tail -n 1 "$OUT/tests.txt"
 timeout 90 python3 benchmarks/gpu/fused_check.py --quick --rounds 3 --reps 100 --json "$OUT/fused.jsonl" \

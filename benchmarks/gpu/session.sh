@@ -16,7 +16,7 @@ export PYTHONUNBUFFERED=1
 DATA="${DATA:-.gpu/data}"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$OUT/card-$part.txt"
 git rev-parse --short HEAD >> "$OUT/card-$part.txt" 2>/dev/null
-FIRST="tests/test_stream.py tests/test_frame_pass.py tests/test_frames.py tests/test_pipeline.py tests/test_fast.py
+FIRST="tests/test_stream.py tests/test_frame_pass.py tests/test_frames.py tests/test_pipeline.py tests/test_corners.py
   tests/test_nvdec.py tests/test_mask.py tests/test_schlingel.py tests/test_lorentz.py tests/test_rotation.py"
 export RELVIS_TEST_DEVICES="${RELVIS_TEST_DEVICES:-cuda:0}"
 case "$part" in

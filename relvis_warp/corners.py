@@ -3,7 +3,7 @@
 :func:`fast` detects the corners of one image; :class:`FastDetector` allocates once for a stream of frames of
 one shape and detects with launches only (no host sync), keeping the keypoints on the device.
 
-Semantics (OpenCV's ``FAST_t<16>``; the details and the kernels are in ``relvis_warp.kernels.fast``):
+Semantics (OpenCV's ``FAST_t<16>``; the details and the kernels are in ``relvis_warp.kernels.corners``):
 
 * the segment test on the 16-pixel circle of radius 3: 9 contiguous circle pixels all ``> p + t`` or all
   ``< p - t`` (strict), tested for ``3 <= x < W - 3``, ``3 <= y < H - 3`` only;
@@ -28,7 +28,7 @@ import warp as wp
 from . import parallel
 from ._arrays import Image, get_device, row_launch
 from .errors import warn
-from .kernels import fast as _k
+from .kernels import corners as _k
 
 CHANNELS = (1, 3, 4)
 #: row chunks per CPU thread (the bands claim them as they go)
@@ -152,7 +152,7 @@ class FastDetector:
             self._record_bands()
 
     def _record_bands(self) -> None:
-        """Allocate the CPU plan's buffers and record its launches (see ``relvis_warp.kernels.fast``)."""
+        """Allocate the CPU plan's buffers and record its launches (see ``relvis_warp.kernels.corners``)."""
         H, W, C = self.shape
         d = self.device
         T = self.threads

@@ -5,7 +5,7 @@ import pytest
 import warp as wp
 from conftest import poison
 
-from relvis_warp.histogram import histogram, histogram_peaks
+from relvis_warp.histograms import histogram, histogram_peaks
 
 SIZES = [(1, 1, 1), (37, 53, 3), (480, 640, 4), (1080, 1920, 3)]
 
@@ -218,11 +218,11 @@ def test_tiled_kernel_with_real_blocks_on_cpu(rng):
     the CPU with Warp's multi-lane CPU blocks, so a machine without a GPU checks it too."""
     import importlib
 
-    from relvis_warp.kernels import histogram as K
+    from relvis_warp.kernels import histograms as K
 
     from relvis_warp._arrays import wp_scalar
 
-    H = importlib.import_module("relvis_warp.histogram")  # the module (the package exports the function as `histogram`)
+    H = importlib.import_module("relvis_warp.histograms")  # the module (the package exports the function as `histogram`)
 
     def run(img, bins, value_range, mask, block_dim, nblk, words=True, prefetch=True):
         nf, n = img.shape[0], img[0].size
@@ -404,7 +404,7 @@ def test_bad_input(device):
 def band_bytes(request, monkeypatch):
     import importlib
 
-    H = importlib.import_module("relvis_warp.histogram")  # the package exports the function under that name
+    H = importlib.import_module("relvis_warp.histograms")  # the package exports the function under that name
 
     if request.param is not None:
         monkeypatch.setattr(H, "CPU_BAND_BYTES", request.param)

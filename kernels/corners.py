@@ -29,7 +29,7 @@ OpenCV does: a 9-arc holds one pixel of each opposite pair (k, k + 8), so the qu
 on CUDA, all 8 pairs) must have a member beyond the threshold on the same side; only survivors get the full test
 and the score.
 
-Launch plans (the public wrapper is ``relvis_warp.fast``)
+Launch plans (the public wrapper is ``relvis_warp.corners``)
 ----------------------------------------------------------
 * CPU (:data:`band_cpu`, in the Warp module :data:`CPU_MODULE`, so a CUDA load never builds it): the interior rows
   ``[3, H - 3)`` are cut into chunks (4 per thread; 1 for one thread), and one launch per CPU thread (prerecorded,

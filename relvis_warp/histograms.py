@@ -19,7 +19,7 @@ import warp as wp
 
 from . import parallel
 from ._arrays import Call, read_arg, wp_scalar
-from .kernels import histogram as _k
+from .kernels import histograms as _k
 
 #: image dtypes histogram() accepts: uint8 frames, and integer accumulators (superimposition sums)
 DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.uint32), np.dtype(np.int32))
@@ -100,7 +100,7 @@ def _check_range(value_range, dt: np.dtype) -> tuple[int, int]:
 
 
 def _mode(dt: np.dtype, lo: int, hi: int, bins: int) -> tuple[int, int]:
-    """The kernels' binning mode and shift (see ``kernels.histogram.bin_index``)."""
+    """The kernels' binning mode and shift (see ``kernels.histograms.bin_index``)."""
     span = hi - lo
     if span == bins:
         info = np.iinfo(dt)

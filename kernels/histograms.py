@@ -1,6 +1,6 @@
 """Exact per-channel histograms of frames (uint8 images, integer accumulators) as Warp kernels.
 
-Counting (the public wrapper is ``relvis_warp.histogram.histogram``)
+Counting (the public wrapper is ``relvis_warp.histograms.histogram``)
 ---------------------------------------------------------------------
 A frame is ``n`` interleaved values, ``C`` channels per pixel (value ``e`` of the frame has channel
 ``e % C`` and pixel ``e // C``). A value ``v`` falls into bin ``(v - lo) * bins // span`` of its
@@ -37,7 +37,7 @@ CPU design (``cpu_u8(C)``, ``cpu_int(dtype, C)``)
 Warp's CPU backend runs a launch on one thread, thread after thread, and tile operations run with a
 single lane per block. The CPU kernels therefore take one thread per frame, which loops over a range
 of the frame and increments the int64 output with plain read-modify-writes (no two threads of a
-launch run at once, so no atomics are needed and none are used). ``relvis_warp.histogram`` runs one
+launch run at once, so no atomics are needed and none are used). ``relvis_warp.histograms`` runs one
 launch per band of frames, or per band of each frame's pixels, side by side on the package's thread
 pool: each band counts into its own zeroed partial histogram, and the partials are summed afterwards
 (integers: the same counts for any thread count). Unmasked uint8 frames are read as uint32 words in

@@ -2,7 +2,7 @@
 
 Two oracles besides OpenCV: an independent NumPy form of the definition, and the CUDA plan's kernels run on the CPU
 backend (``_path="tiled"``, unchanged by the CPU plan, so they give today's results). The CPU plan (row chunks on
-the package's thread pool, see ``relvis_warp.kernels.fast``) must equal both for 1, 2 and 7 threads, bit for bit.
+the package's thread pool, see ``relvis_warp.kernels.corners``) must equal both for 1, 2 and 7 threads, bit for bit.
 """
 
 import os
@@ -13,8 +13,8 @@ import warp as wp
 from conftest import DATA
 
 from relvis_warp import parallel
+from relvis_warp.corners import FastDetector, default_capacity, fast
 from relvis_warp.errors import RelvisWarning
-from relvis_warp.fast import FastDetector, default_capacity, fast
 
 cv2 = pytest.importorskip("cv2")
 
