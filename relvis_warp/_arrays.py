@@ -176,7 +176,13 @@ def default_device() -> str:
 
     That is the device set with ``wp.ScopedDevice`` (inside its ``with`` block) or ``wp.set_device`` when the
     user set one; else Warp's initial choice: CUDA when present (``cuda:0``, or the device whose CUDA context was
-    current when Warp initialised), else ``"cpu"``. Returned as Warp's alias, e.g. ``"cuda:0"``.
+    current when Warp initialised), else ``"cpu"``.
+
+    Returns:
+        Warp's alias of the device, e.g. ``"cuda:0"`` or ``"cpu"``.
+
+    Raises:
+        Nothing beyond Warp's own initialisation errors.
     """
     init()
     return str(wp.get_device().alias)
@@ -930,7 +936,19 @@ def _np_inner_contiguous(a: np.ndarray, n: int) -> bool:
 
 
 def to_numpy(x) -> np.ndarray:
-    """Any supported array as a NumPy array (a device-to-host copy for device data)."""
+    """Any supported array as a NumPy array.
+
+    Args:
+        x: a NumPy array, ``wp.array``, torch tensor, ``__cuda_array_interface__`` / DLPack object, or Python
+            numbers / nested lists.
+
+    Returns:
+        ``x`` itself for a NumPy array, else a host copy of its values (vector-typed ``wp.array`` values gain their
+        inner dimensions).
+
+    Raises:
+        TypeError: ``x`` is not an array kind the package reads.
+    """
     if isinstance(x, np.ndarray):
         return x
     if isinstance(x, wp.array):

@@ -20,6 +20,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
+__all__ = ["ENV", "MIN_ROWS", "BandLaunches", "bands", "check_count", "cpu_threads", "ensure_loaded", "run",
+           "set_cpu_threads"]
+
 ENV = "RELVIS_CPU_THREADS"
 #: no band is made smaller than this many rows: a launch costs some microseconds
 MIN_ROWS = 1
@@ -41,7 +44,19 @@ def _parse(value, name: str) -> int:
 
 
 def check_count(value, name: str) -> int:
-    """``value`` as a thread count: an integer >= 1 (TypeError / ValueError naming ``name`` and the value)."""
+    """``value`` as a thread count.
+
+    Args:
+        value: an integer (anything with ``__index__``, not a bool).
+        name: the argument's name, for the message.
+
+    Returns:
+        ``int(value)``, at least 1.
+
+    Raises:
+        TypeError: ``value`` is not an integer.
+        ValueError: ``value`` < 1.
+    """
     if isinstance(value, bool) or not hasattr(value, "__index__"):
         raise TypeError(f"{name}: expected a positive integer, got {value!r}")
     n = int(value)
@@ -61,8 +76,15 @@ def _default() -> int:
 
 
 def cpu_threads() -> int:
-    """Threads a CPU launch is split over (>= 1): :func:`set_cpu_threads`'s value, else ``RELVIS_CPU_THREADS``,
-    else the cores available to this process."""
+    """Threads a CPU launch is split over.
+
+    Returns:
+        :func:`set_cpu_threads`'s value, else ``RELVIS_CPU_THREADS``, else the cores available to this process
+        (at least 1).
+
+    Raises:
+        ValueError: ``RELVIS_CPU_THREADS`` is set but is not a positive integer.
+    """
     global _threads
     if _threads is None:
         with _lock:
@@ -72,10 +94,17 @@ def cpu_threads() -> int:
 
 
 def set_cpu_threads(n: int | None) -> int:
-    """Set the CPU thread count for this process (``None``: back to the default); returns the count now in force.
+    """Set the CPU thread count for this process.
+
+    Args:
+        n: threads (>= 1), or ``None`` for the default (``RELVIS_CPU_THREADS``, else the available cores).
+
+    Returns:
+        The count now in force.
 
     Raises:
-        ValueError / TypeError: ``n`` is not a positive integer.
+        TypeError: ``n`` is not an integer.
+        ValueError: ``n`` < 1, or ``RELVIS_CPU_THREADS`` is not a positive integer when ``n`` is ``None``.
     """
     global _threads
     value = _default() if n is None else _parse(n, "n")
@@ -85,8 +114,19 @@ def set_cpu_threads(n: int | None) -> int:
 
 
 def bands(n: int, parts: int | None = None, min_size: int = MIN_ROWS) -> list[tuple[int, int]]:
-    """``[start, stop)`` ranges splitting ``range(n)`` into at most ``parts`` (default :func:`cpu_threads`) near-equal
-    bands of at least ``min_size`` items, in order (``[]`` for ``n = 0``)."""
+    """Split ``range(n)`` into near-equal bands.
+
+    Args:
+        n: items to split (rows, pixels, words).
+        parts: the most bands (default :func:`cpu_threads`).
+        min_size: the fewest items a band may have.
+
+    Returns:
+        ``[(start, stop), ...]`` in order, covering ``range(n)``; ``[]`` for ``n <= 0``.
+
+    Raises:
+        Nothing beyond :func:`cpu_threads`'s errors when ``parts`` is ``None``.
+    """
     if n <= 0:
         return []
     parts = cpu_threads() if parts is None else max(1, int(parts))
@@ -121,9 +161,16 @@ def _in_worker(fn: Callable[[], None]) -> None:
 
 
 def run(jobs: Sequence[Callable[[], None]]) -> None:
-    """Run ``jobs`` side by side: the first on the calling thread, the rest on the pool; returns when all are done
-    and raises the first job's exception (by job order) if any failed. Called from inside a job, runs them in
-    order on that thread (no pool re-entry: it cannot deadlock)."""
+    """Run ``jobs`` side by side: the first on the calling thread, the rest on the pool, and wait for all.
+
+    Called from inside a job it runs them in order on that thread (no pool re-entry: it cannot deadlock).
+
+    Args:
+        jobs: callables taking no arguments.
+
+    Raises:
+        The first failed job's exception (in job order), after every job has finished.
+    """
     if not jobs:
         return
     if len(jobs) == 1 or getattr(_local, "worker", False):
@@ -150,7 +197,15 @@ _loaded: set[tuple[int, str]] = set()
 
 
 def ensure_loaded(kernel, device) -> None:
-    """Load ``kernel``'s module on ``device`` once, on this thread (never from several band threads at once)."""
+    """Load ``kernel``'s module on ``device`` once, on this thread (never from several band threads at once).
+
+    Args:
+        kernel: a ``wp.Kernel``.
+        device: the Warp device.
+
+    Raises:
+        Warp's compile errors for the module.
+    """
     key = (id(kernel.module), str(device))
     if key not in _loaded:
         wp.load_module(kernel.module, device=device)
@@ -159,7 +214,14 @@ def ensure_loaded(kernel, device) -> None:
 
 class BandLaunches:
     """Prerecorded launches, one per band, of CPU kernels (``wp.launch(..., record_cmd=True)``): :meth:`launch`
-    runs them side by side. Made in an ``__init__``; per frame only parameters change (:meth:`set_param`)."""
+    runs them side by side. Made in an ``__init__``; per frame only parameters change (:meth:`set_param_at_index`).
+
+    Args:
+        launches: per band, the recorded launches it runs in order.
+
+    Raises:
+        Nothing: the launches were validated when they were recorded.
+    """
 
     def __init__(self, launches: Sequence[Sequence]):
         #: per band, the launches it runs in order (a band may run several kernels one after another)
@@ -175,9 +237,22 @@ class BandLaunches:
         return job
 
     def set_param_at_index(self, index: int, value) -> None:
-        """Set argument ``index`` of every band's first launch (the same kernel in every band)."""
+        """Set argument ``index`` of every band's first launch (the same kernel in every band).
+
+        Args:
+            index: the kernel argument's position.
+            value: its new value (a scalar or an array of the recorded type).
+
+        Raises:
+            Warp's errors for a value of the wrong type.
+        """
         for ls in self.launches:
             ls[0].set_param_at_index(index, value)
 
     def launch(self) -> None:
+        """Run every band's launches, bands side by side (:func:`run`).
+
+        Raises:
+            The first failed band's exception.
+        """
         run(self._jobs)
