@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._arrays import to_numpy
-from .errors import InputError
+from .._arrays import to_numpy
+from ..errors import InputError
 
 __all__ = [
     "FLAG_CONSISTENT",
@@ -113,7 +113,7 @@ def _pairs(p1, p2) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _gray(name: str, image) -> np.ndarray:
-    from .features import to_gray
+    from ..features import to_gray
 
     try:
         return to_gray(image)
@@ -609,7 +609,7 @@ def mask_agreement(p1, p2, vp, shape, *, tol_px: float = 1.0, sigma_px: float = 
     Returns:
         :class:`MaskAgreement`; with no vanishing point ``found=False``, ``share=None``.
     """
-    from .mask import parabolic_mask
+    from ..mask import parabolic_mask
 
     P1, P2 = _pairs(p1, p2)
     N = len(P1)
