@@ -370,14 +370,70 @@ def test_near_far_posts_depth_ranking(scene, capsys):
     assert rho >= 0.9
 
 
-def test_spearman():
-    assert C.spearman([1, 2, 3, 4], [10, 20, 30, 40]) == pytest.approx(1.0)
-    assert C.spearman([1, 2, 3, 4], [4, 3, 2, 1]) == pytest.approx(-1.0)
-    # 1 - 6 sum d^2 / (n (n^2 - 1)) without ties
-    assert C.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(1 - 6 * 4 / 120)
-    # ties: the Pearson correlation of average ranks
-    x, y = [1, 2, 2, 3], [1, 3, 2, 4]
-    rx, ry = np.array([1, 2.5, 2.5, 4]), np.array([1, 3, 2, 4])
-    assert C.spearman(x, y) == pytest.approx(np.corrcoef(rx, ry)[0, 1])
-    assert C.spearman([1, 1, 1], [1, 2, 3]) is None and C.spearman([1], [2]) is None
-    assert C.spearman([1, np.nan, 2, 3], [1, 5, 2, 3]) == pytest.approx(1.0)
+def test_spearman_is_the_stats_one():
+    """Spearman's rho lives in relvis_warp.stats (tested there, with and without SciPy); the name stays here."""
+    from relvis_warp import stats
+
+    assert C.spearman is stats.spearman
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the subpackage: one job per module, every name where it was
+
+#: the public names of relvis_warp.correspondence when it was one module
+NAMES = ["FLAG_CONSISTENT", "FLAG_FOUND", "FLAG_GEOMETRY", "FLAG_INSIDE", "GEOMETRIES", "INTERSECTION_KINDS",
+         "LK_DEFAULTS", "METHODS", "ORB_DEFAULTS", "MaskAgreement", "Matches", "NearFar", "TemporalIntersections",
+         "VanishingPoint", "cluster_features", "derotate", "mask_agreement", "match_features", "near_far", "spearman",
+         "temporal_intersections", "track", "vanishing_point"]
+
+
+def test_public_names():
+    import importlib
+
+    assert sorted(C.__all__) == sorted(NAMES)
+    owners = {}
+    for sub in ("matching", "derotation", "vanishing", "masks", "temporal", "clusters", "depth"):
+        mod = importlib.import_module(f"relvis_warp.correspondence.{sub}")
+        for n in mod.__all__:
+            assert getattr(mod, n) is not None
+            owners.setdefault(n, sub)
+            if n in NAMES:
+                assert getattr(C, n) is getattr(mod, n), n
+    assert set(NAMES) - set(owners) == {"spearman"}
+    # no function shadows a submodule of the same name
+    assert not set(C.__all__) & {"matching", "derotation", "vanishing", "masks", "temporal", "clusters", "depth"}
+
+
+def test_array_results_follow_the_caller(device):
+    """derotate and cluster_features return the caller's kind of array (NumPy in, NumPy out; wp.array in,
+    wp.array out on its device) and write into out=."""
+    import warp as wp
+
+    rng = np.random.default_rng(3)
+    K = np.array([[500.0, 0, 320], [0, 500, 180], [0, 0, 1]])
+    a = np.array([[0.0, 0.1, 0.0], [-0.1, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    R = np.eye(3) + a + a @ a / 2  # not exactly orthogonal: any 3 x 3 works
+    p = rng.uniform(0, 300, (40, 2))
+    ref = C.derotate(p, K, R)
+    assert type(ref) is np.ndarray and ref.dtype == np.float64
+    got = C.derotate(wp.array(p, dtype=wp.float64, device=device), K, R)
+    assert isinstance(got, wp.array) and str(got.device) == device and got.dtype == wp.float64
+    assert np.array_equal(got.numpy(), ref)
+    buf = np.zeros((40, 2))
+    assert C.derotate(p, K, R, out=buf) is buf and np.array_equal(buf, ref)
+    wbuf = wp.zeros((40, 2), dtype=wp.float64, device=device)
+    assert C.derotate(wp.array(p, dtype=wp.float32, device=device), K, R, out=wbuf) is wbuf
+    assert np.allclose(wbuf.numpy(), ref, atol=1e-3)
+    with pytest.raises(TypeError):
+        C.derotate(p, K, R, out=np.zeros((40, 2), np.float32))
+    with pytest.raises(ValueError):
+        C.derotate(p, K, R, out=np.zeros((41, 2)))
+
+    p2 = p + rng.normal(0, 0.1, p.shape)
+    lab = C.cluster_features(p, p2, eps=40.0)
+    dl = C.cluster_features(wp.array(np.stack([p, p2], 1), dtype=wp.float64, device=device), eps=40.0)
+    assert isinstance(dl, wp.array) and dl.dtype == wp.int64 and np.array_equal(dl.numpy(), lab)
+    lbuf = np.full(40, 7, np.int64)
+    assert C.cluster_features(p, p2, eps=40.0, out=lbuf) is lbuf and np.array_equal(lbuf, lab)
+    assert C.cluster_features(C.Matches(np.stack([p, p2], 1), np.zeros(40, np.uint8), np.ones(40, bool),
+                                        np.zeros(40), "lk"), eps=40.0).tolist() == lab.tolist()

@@ -1,0 +1,274 @@
+"""The vanishing point kappa_t where the correspondence lines meet: the focus of expansion (Fig. 19-20).
+
+Also the line geometry it rests on (:func:`flow_lines`, :func:`line_sigma`), which
+:func:`relvis_warp.correspondence.mask_agreement` uses for the same consistency test, and :func:`read_vp`, how every
+function of :mod:`relvis_warp.correspondence` reads a vanishing point argument.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._arrays import to_numpy
+from ..errors import InputError
+from .matching import read_pairs
+
+__all__ = ["VanishingPoint", "flow_lines", "line_sigma", "read_vp", "vanishing_point"]
+
+
+@dataclass
+class VanishingPoint:
+    """:func:`vanishing_point`'s result.
+
+    Args:
+        found: whether a finite vanishing point was determined.
+        point: ``(2,)`` float64 (x, y) in pixels, or None.
+        residual: RMS perpendicular distance (px) of the inlier lines from ``point``, or None.
+        inliers: ``(N,)`` bool over the input correspondences (all False when not found).
+        n_lines: the usable lines (finite, displacement >= ``min_disp``).
+        n_inliers: the lines used for ``point``.
+        reason: why not found (``""`` when found).
+        params: the parameters used.
+
+    Each argument is kept as the attribute of the same name.
+
+    Raises:
+        Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+    """
+
+    found: bool
+    point: np.ndarray | None
+    residual: float | None
+    inliers: np.ndarray
+    n_lines: int
+    n_inliers: int
+    reason: str = ""
+    params: dict = field(default_factory=dict)
+
+    def as_record(self, prefix: str = "vp_") -> dict:
+        """A flat, NaN-free dict for a table row.
+
+        Args:
+            prefix: put before every key.
+        Returns:
+            ``{prefix + key: value}`` for ``found`` (bool), ``x``, ``y``, ``residual_px`` (float pixels, None when
+            not found), ``lines``, ``inliers`` (int) and ``reason`` (str).
+        Raises:
+            Nothing beyond what converting the fields to Python numbers raises.
+        """
+        x, y = (float(self.point[0]), float(self.point[1])) if self.found else (None, None)
+        return {f"{prefix}found": bool(self.found), f"{prefix}x": x, f"{prefix}y": y,
+                f"{prefix}residual_px": None if self.residual is None else float(self.residual),
+                f"{prefix}lines": int(self.n_lines), f"{prefix}inliers": int(self.n_inliers),
+                f"{prefix}reason": self.reason}
+
+
+def read_vp(vp) -> np.ndarray | None:
+    """A vanishing point argument as a finite host point.
+
+    Args:
+        vp: a :class:`VanishingPoint`, a point (x, y) in pixels (any array kind the package takes), or None.
+    Returns:
+        ``(2,)`` float64 NumPy, or None: ``vp`` is None, a :class:`VanishingPoint` that was not found, or a point
+        that is not finite.
+    Raises:
+        InputError: a point not of shape ``(2,)``.
+    """
+    if vp is None:
+        return None
+    if isinstance(vp, VanishingPoint):
+        return None if not vp.found else np.asarray(vp.point, dtype=np.float64)
+    v = np.asarray(to_numpy(vp) if not isinstance(vp, (list, tuple, np.ndarray)) else vp, dtype=np.float64)
+    if v.shape != (2,):
+        raise InputError(f"vp: expected a VanishingPoint or a point (x, y), got shape {v.shape}")
+    return v if np.all(np.isfinite(v)) else None
+
+
+def flow_lines(P1: np.ndarray, P2: np.ndarray, min_disp: float):
+    """The line through each correspondence, ``n_i . x = c_i``.
+
+    Args:
+        P1: ``(N, 2)`` float64 t1 positions (pixels).
+        P2: ``(N, 2)`` float64 t2 positions (pixels).
+        min_disp: the shortest displacement (px) that makes a usable line.
+    Returns:
+        ``(n, c, L, usable)``: ``(N, 2)`` unit normals (NaN for zero displacement), ``(N,)`` offsets c_i = n_i . p1_i
+        (px), ``(N,)`` displacement lengths L_i (px) and ``(N,)`` bool, finite with L_i >= ``min_disp``; float64.
+    Raises:
+        Nothing beyond NumPy's errors for arrays of other shapes (NaN and inf are carried, not raised).
+    """
+    d = P2 - P1
+    L = np.hypot(d[:, 0], d[:, 1])
+    usable = np.all(np.isfinite(P1), axis=1) & np.all(np.isfinite(P2), axis=1) & np.isfinite(L) & (L >= min_disp)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = np.stack([-d[:, 1], d[:, 0]], axis=1) / L[:, None]
+    c = np.einsum("ij,ij->i", n, P1)
+    return n, c, L, usable
+
+
+def _solve(n, c, w):
+    """Weighted least squares intersection of lines n . x = c: ``(x, conditioning)``; x None when singular."""
+    A = np.einsum("i,ij,ik->jk", w, n, n)
+    b = np.einsum("i,ij,i->j", w, n, c)
+    ev = np.linalg.eigvalsh(A)
+    cond = ev[0] / ev[1] if ev[1] > 0 else 0.0
+    if not cond > 1e-10:
+        return None, cond
+    return np.linalg.solve(A, b), cond
+
+
+
+def line_sigma(x, mid, L, tol_px, sigma_px):
+    """The standard deviation of the perpendicular distance of each line from a point.
+
+    ``s_i = sqrt(tol_px^2 + 2 (sigma_px r_i / L_i)^2)``, r_i the distance from the line's midpoint to the point:
+    the point's own tolerance plus the direction error of a line through two points with ``sigma_px`` position
+    noise each, extrapolated over r_i (:func:`vanishing_point`).
+
+    Args:
+        x: the point(s), ``(2,)`` or ``(M, 2)`` float64 pixels.
+        mid: ``(N, 2)`` float64 line midpoints (pixels).
+        L: ``(N,)`` float64 displacement lengths (px).
+        tol_px: the point's tolerance (px).
+        sigma_px: the position noise of each endpoint (px).
+    Returns:
+        ``(N,)`` (or ``(M, N)`` for ``M`` points) float64 pixels.
+    Raises:
+        Nothing beyond NumPy's errors for arrays of other shapes.
+    """
+    r = np.hypot(mid[:, 0] - x[..., 0, None], mid[:, 1] - x[..., 1, None])
+    return np.sqrt(tol_px ** 2 + 2.0 * (sigma_px * r / L) ** 2)
+
+
+def vanishing_point(p1, p2=None, *, min_disp: float = 0.5, tol_px: float = 1.0, sigma_px: float = 0.25,
+                    threshold: float = 3.0, weights: str = "length", iterations: int = 256, seed: int = 0,
+                    max_distance: float = 1e5, min_inliers: int = 2) -> VanishingPoint:
+    """The focus of expansion: a robust least-squares intersection of the lines through each correspondence.
+
+    Each correspondence (p1_i -> p2_i) of displacement length L_i >= ``min_disp`` px gives the line
+    ``n_i . x = c_i`` (n_i its unit normal, c_i = n_i . p1_i). The perpendicular distance of a line from a point x,
+    d_i = |n_i . x - c_i|, has the standard deviation ``s_i = sqrt(tol_px^2 + 2 (sigma_px r_i / L_i)^2)``: the
+    point's own tolerance plus the direction error of a line through two points with ``sigma_px`` position noise
+    each, extrapolated over the distance r_i from the line's midpoint to x. So a line's weight grows with its
+    length: a long displacement has a well-defined direction. Method:
+
+    1. RANSAC: intersections of line pairs (drawn with probability proportional to L_i; every pair when there are
+       few), scored by the summed length L_i of the lines with d_i <= ``threshold`` s_i (a score that does not
+       favour candidates close to many lines, as a 1 / s_i^2 score would).
+    2. Iteratively reweighted least squares on those lines: minimise sum w_i b_i d_i^2 with w_i = 1 / s_i^2
+       (``weights="length"``, the default) or w_i = 1 (``"uniform"``) and Tukey's biweight
+       b_i = (1 - (d_i / (``threshold`` s_i))^2)^2 (so lines near the threshold count less), re-selecting the
+       lines with d_i <= ``threshold`` s_i and recomputing s_i and b_i at the new point until it is stable (at
+       most 50 rounds).
+
+    Degenerate data gives ``found=False`` with a reason, never an exception or NaN: fewer than 2 usable lines
+    (no features, one feature, zero displacement), all lines parallel (the vanishing point is at infinity) or all
+    on one line (collinear: any point of it fits), fewer than ``min_inliers`` consistent lines, or a point
+    farther than ``max_distance`` px from the lines.
+
+    Args:
+        p1: ``(N, 2)`` t1 positions (pixels), or with ``p2=None`` an ``(N, 2, 2)`` array or a
+            :class:`~relvis_warp.correspondence.Matches` (:func:`~relvis_warp.correspondence.matching.read_pairs`).
+        p2: ``(N, 2)`` t2 positions (pixels), or None.
+        min_disp: the shortest displacement (px) that gives a line.
+        tol_px: the point's tolerance (px, > 0) in s_i.
+        sigma_px: the position noise of each endpoint (px, >= 0) in s_i.
+        threshold: the consistency test d_i <= ``threshold`` s_i (standard deviations, > 0).
+        weights: ``"length"`` (w_i = 1 / s_i^2) or ``"uniform"`` (w_i = 1).
+        iterations: RANSAC's line pairs (every pair when there are at most this many).
+        seed: RANSAC's random generator (the result is deterministic).
+        max_distance: the farthest (px) the point may lie from the nearest line midpoint.
+        min_inliers: the fewest consistent lines (at least 2).
+    Returns:
+        :class:`VanishingPoint` (point, residual, inlier mask over the N input pairs). The residual is the RMS
+        perpendicular distance (px) of the inlier lines from the point, weighted by w_i (so it is the figure of the
+        well-determined lines; a short line far away is an inlier with a large distance and a small weight).
+    Raises:
+        InputError: ``weights`` not ``"length"`` or ``"uniform"``; ``tol_px``, ``sigma_px`` or ``threshold``
+            out of range; correspondences of another shape (:func:`~relvis_warp.correspondence.matching.read_pairs`).
+    """
+    P1, P2 = read_pairs(p1, p2)
+    N = len(P1)
+    prm = {"min_disp": min_disp, "tol_px": tol_px, "sigma_px": sigma_px, "threshold": threshold,
+           "weights": weights, "iterations": iterations, "seed": seed, "max_distance": max_distance,
+           "min_inliers": min_inliers}
+    if weights not in ("length", "uniform"):
+        raise InputError(f"weights: expected 'length' or 'uniform', got {weights!r}")
+    tol, sig, thr = float(tol_px), float(sigma_px), float(threshold)
+    if not (tol > 0 and sig >= 0 and thr > 0):
+        raise InputError(f"tol_px > 0, sigma_px >= 0, threshold > 0 expected, got {tol_px}, {sigma_px}, {threshold}")
+    none = np.zeros(N, bool)
+
+    def fail(reason, n_lines):
+        return VanishingPoint(False, None, None, none.copy(), int(n_lines), 0, reason, prm)
+
+    n, c, L, usable = flow_lines(P1, P2, float(min_disp))
+    idx = np.flatnonzero(usable)
+    if len(idx) < 2:
+        return fail(f"fewer than 2 lines with a displacement >= {min_disp:g} px ({len(idx)} of {N} pairs)", len(idx))
+    n, c, L = n[idx], c[idx], L[idx]
+    mid = 0.5 * (P1[idx] + P2[idx])
+    x0, _ = _solve(n, c, L)
+    if x0 is None:
+        # every normal is (anti)parallel: parallel lines, or one line
+        spread = np.ptp(c * np.sign(n @ n[0]))
+        what = "collinear (all on one line)" if spread <= tol else "parallel (the vanishing point is at infinity)"
+        return fail(f"the lines are {what}", len(idx))
+
+    def weight(x):
+        s = line_sigma(x, mid, L, tol, sig)
+        return s, (1.0 / s ** 2 if weights == "length" else np.ones_like(s))
+
+    k = len(idx)
+    rng = np.random.default_rng(seed)
+    if k * (k - 1) // 2 <= iterations:
+        ia, ib = np.triu_indices(k, 1)
+    else:
+        prob = L / L.sum()
+        ia = rng.choice(k, size=iterations, p=prob)
+        ib = rng.choice(k, size=iterations, p=prob)
+    det = n[ia, 0] * n[ib, 1] - n[ia, 1] * n[ib, 0]
+    ok = np.abs(det) > 1e-9
+    ia, ib, det = ia[ok], ib[ok], det[ok]
+    if len(ia):
+        xs = np.stack([(c[ia] * n[ib, 1] - c[ib] * n[ia, 1]) / det, (n[ia, 0] * c[ib] - n[ib, 0] * c[ia]) / det], 1)
+        s = line_sigma(xs, mid, L, tol, sig)
+        d = np.abs(xs @ n.T - c[None, :])
+        score = ((d <= thr * s) * L[None, :]).sum(axis=1)
+        x = xs[int(np.argmax(score))]
+    else:
+        x = x0
+
+    def consistent(x):
+        s, w = weight(x)
+        d = np.abs(n @ x - c)
+        e = d / (thr * s)
+        # Tukey's biweight on the normalised distance: lines near the threshold count less
+        return e <= 1.0, d, w, w * np.clip(1.0 - e * e, 0.0, None) ** 2
+
+    inl, d, w, wr = consistent(x)
+    for _ in range(50):
+        if inl.sum() < 2:
+            break
+        xn, _ = _solve(n[inl], c[inl], wr[inl])
+        if xn is None:
+            break
+        moved = float(np.hypot(*(xn - x)))
+        x = xn
+        new, d, w, wr = consistent(x)
+        if np.array_equal(new, inl) and moved < 1e-6:
+            break
+        inl = new
+    inl, d, w, wr = consistent(x)
+    if inl.sum() < max(2, int(min_inliers)):
+        return fail(f"fewer than {max(2, int(min_inliers))} lines agree on one point ({int(inl.sum())} of {k})", k)
+    if _solve(n[inl], c[inl], w[inl])[0] is None:
+        return fail("the consistent lines are parallel or collinear", k)
+    if not np.all(np.isfinite(x)) or np.min(np.hypot(*(mid - x).T)) > float(max_distance):
+        return fail(f"the intersection lies farther than {max_distance:g} px (at infinity)", k)
+    resid = float(np.sqrt(np.sum(w[inl] * d[inl] ** 2) / np.sum(w[inl])))
+    mask = none.copy()
+    mask[idx[inl]] = True
+    return VanishingPoint(True, x, resid, mask, k, int(inl.sum()), "", prm)
