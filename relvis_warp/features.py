@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._arrays import to_numpy
+from ._results import host_result
 from .errors import InputError, RelvisError
 
 __all__ = [
@@ -72,7 +73,14 @@ _ORB_SCORES = ("HARRIS_SCORE", "FAST_SCORE")
 
 
 class DetectorUnavailable(RelvisError, RuntimeError):
-    """The installed OpenCV has no such detector (BRISK with OpenCV 5 without the contrib modules)."""
+    """The installed OpenCV has no such detector (BRISK with OpenCV 5 without the contrib modules).
+
+    Args:
+        *args: the message (one line, naming the detector and the OpenCV version), as for any exception.
+
+    Raises:
+        Nothing beyond what ``Exception`` raises.
+    """
 
 
 def _cv2():
@@ -126,7 +134,14 @@ def _factory(cv2, name: str):
 
 
 def available_detectors() -> tuple[str, ...]:
-    """The names of :data:`DETECTORS` the installed OpenCV can make (in that order)."""
+    """The detectors the installed OpenCV can make.
+
+    Returns:
+        The names of :data:`DETECTORS` it has, in that order (all four with OpenCV 4.x; no ``"brisk"`` with
+        OpenCV 5 without the contrib modules).
+    Raises:
+        ImportError: OpenCV (``cv2``) is not installed.
+    """
     cv2 = _cv2()
     out = []
     for n in DETECTORS:
@@ -140,13 +155,18 @@ def available_detectors() -> tuple[str, ...]:
 
 @dataclass
 class Detector:
-    """A configured OpenCV detector with its recorded parameters.
+    """A configured OpenCV detector with its recorded parameters (:func:`make_detector` makes them).
 
-    Attributes:
-        name: one of :data:`DETECTORS`.
+    Args:
+        name: one of :data:`DETECTORS` (or the class name of a caller's own detector).
         params: every parameter it was made with (defaults filled in; JSON-friendly values).
-        impl: the ``cv2.Feature2D`` object.
+        impl: the ``cv2.Feature2D`` object (anything with OpenCV's ``detect(image, mask)``).
         where: the OpenCV factory it came from (e.g. ``"cv2.xfeatures2d.BRISK_create"``).
+
+    Each argument is kept as the attribute of the same name.
+
+    Raises:
+        Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
     """
 
     name: str
@@ -155,7 +175,16 @@ class Detector:
     where: str = ""
 
     def detect(self, image) -> np.ndarray:
-        """Keypoints of ``image`` as :func:`detect` returns them."""
+        """Keypoints of one image with this detector: :func:`detect` ``(image, self)``.
+
+        Args:
+            image: ``(H, W)`` or ``(H, W, C)`` uint8 (BGR/BGRA), host or device.
+        Returns:
+            ``(N, 5)`` float32 NumPy with the columns :data:`KEYPOINT_COLUMNS` (pixels, degrees).
+        Raises:
+            InputError: the image is not uint8 ``(H, W[, C])`` with C in (1, 3, 4), or is empty.
+            cv2.error: OpenCV fails on an image of at least 64 px a side.
+        """
         return detect(image, self)
 
 
@@ -164,9 +193,11 @@ def make_detector(name: str, **params) -> Detector:
 
     Args:
         name: ``"fast"``, ``"brisk"``, ``"orb"`` or ``"sift"`` (case-insensitive).
-        params: the OpenCV factory's keyword arguments (e.g. ``threshold=20`` for FAST). FAST's ``type`` is a name
+        **params: the OpenCV factory's keyword arguments (e.g. ``threshold=20`` for FAST). FAST's ``type`` is a name
             from ``("TYPE_5_8", "TYPE_7_12", "TYPE_9_16")``, ORB's ``scoreType`` ``"HARRIS_SCORE"`` or
             ``"FAST_SCORE"`` (so that the recorded parameters stay JSON-friendly).
+    Returns:
+        :class:`Detector` with every parameter recorded and the OpenCV factory it came from.
     Raises:
         InputError: an unknown name or parameter (the message names it).
         DetectorUnavailable: the installed OpenCV lacks it (BRISK on OpenCV 5 without contrib).
@@ -201,9 +232,16 @@ def make_detector(name: str, **params) -> Detector:
 
 
 def to_gray(image) -> np.ndarray:
-    """A host ``(H, W)`` uint8 grey image from an ``(H, W)`` / ``(H, W, C)`` uint8 image (C = 1, 3 BGR, 4 BGRA).
+    """The grey host image OpenCV's detectors read.
 
     Device data is copied to the host once; NumPy input is not copied when it is already grey and contiguous.
+
+    Args:
+        image: ``(H, W)`` or ``(H, W, C)`` uint8 (C = 1, 3 BGR, 4 BGRA), host or device.
+    Returns:
+        ``(H, W)`` uint8 C-contiguous NumPy (always host memory: its job is the input of OpenCV).
+    Raises:
+        InputError: not uint8, a shape other than these, or an empty image.
     """
     a = image if isinstance(image, np.ndarray) else to_numpy(image)
     a = np.asarray(a)
@@ -252,6 +290,13 @@ def detect(image, detector="fast") -> np.ndarray:
             A grey host image is used as is, so several detectors on one frame can share :func:`to_gray` 's result.
         detector: a name from :data:`DETECTORS` (made with :data:`DEFAULT_PARAMS`), a :class:`Detector`, or any
             object with OpenCV's ``detect(image, mask)``.
+    Returns:
+        ``(N, 5)`` float32 NumPy, one row per keypoint (a host keypoint list; an image too small for the
+        detector's pyramid, below 64 px a side, has none).
+    Raises:
+        InputError: a bad image (:func:`to_gray`), or a detector that is none of these.
+        DetectorUnavailable: a detector named that this OpenCV lacks.
+        cv2.error: OpenCV fails on an image of at least 64 px a side.
     """
     det = _as_detector(detector)
     gray = to_gray(image)
@@ -266,15 +311,25 @@ def detect(image, detector="fast") -> np.ndarray:
     return _keypoint_array(kps)
 
 
-def density_map(keypoints, shape, cell: int = 32) -> np.ndarray:
-    """Features per grid cell: ``(ceil(H / cell), ceil(W / cell))`` int64 counts.
+def density_map(keypoints, shape, cell: int = 32, *, out=None):
+    """Features per grid cell (Fig. 16: where the features are).
+
+    Points outside the image or not finite are not counted. The map sums to the number of points inside. The
+    counting runs on the host (keypoints come from OpenCV; device keypoints are copied once).
 
     Args:
         keypoints: ``(N, >= 2)`` with x (column) and y (row) first (e.g. :func:`detect`'s array), pixels with
             centres at integers; a pixel (r, c) covers [c - 1/2, c + 1/2) x [r - 1/2, r + 1/2).
         shape: the image's ``(H, W)`` (or ``(H, W, C)``).
         cell: the cell size in pixels (>= 1); the last row / column of cells may be partial.
-    Points outside the image or not finite are not counted. The map sums to the number of points inside.
+        out: optional ``(ceil(H / cell), ceil(W / cell))`` int64 array to write into (on ``keypoints``' device).
+    Returns:
+        ``(ceil(H / cell), ceil(W / cell))`` int64 counts in ``keypoints``' kind (NumPy for NumPy and sequences),
+        or ``out``.
+    Raises:
+        InputError: ``cell`` not a positive integer, ``shape`` not ``(H, W)`` with H, W >= 1, or ``keypoints`` not
+            of shape ``(N, >= 2)``.
+        TypeError, ValueError: ``out`` of another dtype, shape or device, or not writable in place.
     """
     if isinstance(cell, bool) or not isinstance(cell, (int, np.integer)) or cell < 1:
         raise InputError(f"cell: expected a positive integer number of pixels, got {cell!r}")
@@ -296,22 +351,30 @@ def density_map(keypoints, shape, cell: int = 32) -> np.ndarray:
         r = np.floor(y + 0.5)
         ok = np.isfinite(c) & np.isfinite(r) & (c >= 0) & (c < w) & (r >= 0) & (r < h)
     idx = (r[ok].astype(np.int64) // cell) * gw + c[ok].astype(np.int64) // cell
-    return np.bincount(idx, minlength=gh * gw).reshape(gh, gw).astype(np.int64)
+    return host_result(np.bincount(idx, minlength=gh * gw).reshape(gh, gw).astype(np.int64), keypoints, out=out)
 
 
 @dataclass
 class FeatureDensity:
     """:func:`feature_density`'s result.
 
-    Attributes:
+    Args:
         detectors: the detector names, in ``counts`` order.
         ks: the superimposition depths (k = 1: the original frame; k >= 2: the ``display_mode`` view of N_k).
         views: the index of the newest frame of each view (the same frames for every k).
-        counts: ``(D, K, V)`` int64 keypoint counts.
-        params: per detector, every parameter it ran with; ``where``: the OpenCV factory of each.
+        counts: ``(D, K, V)`` int64 NumPy keypoint counts.
+        params: per detector, every parameter it ran with.
+        where: per detector, the OpenCV factory it came from.
         display_mode: how N_k became 8 bits (:func:`relvis_warp.frames.display`).
-        shape: the frames' ``(H, W, C)``; ``opencv``: ``cv2.__version__``; ``device``: where N_k was computed.
+        shape: the frames' ``(H, W, C)``.
+        opencv: ``cv2.__version__``.
+        device: where N_k was computed.
         unavailable: detectors asked for by default but missing in this OpenCV (e.g. BRISK on 5.x), with why.
+
+    Each argument is kept as the attribute of the same name.
+
+    Raises:
+        Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
     """
 
     detectors: tuple[str, ...]
@@ -327,11 +390,24 @@ class FeatureDensity:
     unavailable: dict
 
     def mean(self) -> np.ndarray:
-        """``(D, K)`` mean count per view."""
+        """The mean count per view.
+
+        Returns:
+            ``(D, K)`` float64 NumPy (zeros when there are no views).
+        Raises:
+            Nothing beyond NumPy's errors for a ``counts`` of another shape.
+        """
         return self.counts.mean(axis=2) if self.counts.shape[2] else np.zeros(self.counts.shape[:2])
 
     def table(self) -> list[dict]:
-        """One row per detector and k: mean, min, max count over the views and the ratio to k = 1's mean."""
+        """The counts as table rows.
+
+        Returns:
+            One dict per detector and k: ``detector``, ``k``, ``mean`` (float), ``min``, ``max`` (int, over the
+            views) and ``ratio_to_k1`` (the mean over k = 1's mean; None without k = 1 or with a zero mean there).
+        Raises:
+            Nothing beyond NumPy's errors for a ``counts`` of another shape.
+        """
         rows = []
         m = self.mean()
         for d, name in enumerate(self.detectors):
@@ -344,7 +420,14 @@ class FeatureDensity:
         return rows
 
     def to_dict(self) -> dict:
-        """JSON-friendly: everything, counts as nested lists."""
+        """Everything, JSON-friendly.
+
+        Returns:
+            A dict of every field (tuples as lists, ``counts`` as nested lists of int) plus ``table``
+            (:meth:`table`).
+        Raises:
+            Nothing beyond NumPy's errors for a ``counts`` of another shape.
+        """
         return {"detectors": list(self.detectors), "ks": list(self.ks), "views": list(self.views),
                 "counts": self.counts.tolist(), "params": self.params, "where": self.where,
                 "display_mode": self.display_mode, "shape": list(self.shape), "opencv": self.opencv,
@@ -385,11 +468,17 @@ def feature_density(frames, ks=(1, 2, 3, 4), detectors=None, *, display_mode: st
         ks: the depths k to evaluate (1 = the original frames), each <= T.
         detectors: names (default: the :data:`DETECTORS` this OpenCV has; the others are listed in
             ``unavailable``), naming a missing one raises :class:`DetectorUnavailable`.
+        display_mode: how N_k becomes 8 bits, ``"saturate"`` or ``"mean"`` (:data:`relvis_warp.frames.DISPLAY_MODES`).
         params: optional ``{name: {param: value}}`` overrides of :data:`DEFAULT_PARAMS`.
         views: the end frames e (each in [max(ks) - 1, T - 1]); default all of them.
         device: where N_k is computed (default: the frames' device, else :func:`relvis_warp.default_device`).
     Returns:
         :class:`FeatureDensity` (counts ``(D, K, V)`` plus every parameter).
+    Raises:
+        InputError: an unknown ``display_mode``; ``ks`` not positive integers or larger than T; ``frames`` not
+            uint8 ``(T, H, W, C)`` with C in (1, 3, 4), or empty; ``views`` out of range; ``params`` for a
+            detector that is not run, or an unknown parameter.
+        DetectorUnavailable: a detector named that this OpenCV lacks.
 
     Host copies: a host stack on a CUDA device is uploaded once; each view is read back with one copy, converted
     to grey once and shared by every detector. On the CPU everything stays in NumPy memory (no copy).

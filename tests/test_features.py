@@ -106,6 +106,26 @@ def test_density_map():
         FT.density_map(np.zeros((3, 1)), (96, 128))
 
 
+def test_density_map_follows_the_caller(device):
+    """NumPy in, NumPy out; wp.array in, wp.array out on its device; out= is written in place."""
+    import warp as wp
+
+    kp = FT.detect(blocks(), "fast")
+    ref = FT.density_map(kp, (96, 128), cell=16)
+    got = FT.density_map(wp.array(kp, dtype=wp.float32, device=device), (96, 128), cell=16)
+    assert isinstance(got, wp.array) and str(got.device) == device and got.dtype == wp.int64
+    assert np.array_equal(got.numpy(), ref)
+    buf = np.zeros((6, 8), np.int64)
+    assert FT.density_map(kp, (96, 128), cell=16, out=buf) is buf and np.array_equal(buf, ref)
+    wbuf = wp.zeros((6, 8), dtype=wp.int64, device=device)
+    assert FT.density_map(wp.array(kp, dtype=wp.float32, device=device), (96, 128), 16, out=wbuf) is wbuf
+    assert np.array_equal(wbuf.numpy(), ref)
+    with pytest.raises(ValueError):
+        FT.density_map(kp, (96, 128), cell=16, out=np.zeros((6, 7), np.int64))
+    with pytest.raises(TypeError):
+        FT.density_map(kp, (96, 128), cell=16, out=np.zeros((6, 8), np.int32))
+
+
 def test_feature_density_synthetic(road, monkeypatch):
     calls = []
     real = FT.to_gray
