@@ -31,6 +31,8 @@ Rules
   int64 and float64 results into int32 and float32); another DLPack producer gets its own module's
   ``from_dlpack``. ``out=`` must be writable in place: a JAX array or a non-native-order NumPy array raises
   ``TypeError``.
+* Functions that compute on the host (OpenCV geometry, clustering) return through :func:`host_result`: the same
+  rule for the result's kind and ``out=``; NumPy in costs no copy and no Warp start-up.
 * Warp is initialised on first use (:func:`init`), not at import. Importing relvis_warp makes Warp quiet
   (log level WARNING: no start-up banner, no module-load lines, and the native "no CUDA driver" notice of
   ``wp.init`` is dropped) unless Warp was configured first: already initialised, ``wp.config.log_level``
@@ -957,3 +959,44 @@ def to_numpy(x) -> np.ndarray:
         x = x.detach()  # reading values back is not a computation: no graph to lose
     a = read_arg("x", x, allow_int=True)
     return a.host if a.host is not None else a.dev.numpy().reshape(a.shape)
+
+
+# -- host-computed results ---------------------------------------------------------------------------------
+
+
+def _device_array(value) -> bool:
+    """Whether ``value`` is an array outside NumPy (``wp.array``, torch, CuPy, JAX, any DLPack producer)."""
+    if isinstance(value, np.ndarray):
+        return False
+    return isinstance(value, wp.array) or hasattr(value, "__cuda_array_interface__") or hasattr(value, "__dlpack__")
+
+
+def host_result(result: np.ndarray, like, *, out=None):
+    """``result`` in the kind (and on the device) of ``like``, or written into ``out``.
+
+    Args:
+        result: the host result, any shape, a dtype Warp holds (float32/64, int8..64, uint8..64).
+        like: the caller's primary argument. A device array (``wp.array``, torch, CuPy, JAX, DLPack) gives the
+            same kind on its device (one upload); anything else (NumPy, Python data, a result object) gives NumPy.
+        out: optional array to write into, of ``result``'s shape and dtype, on ``like``'s device (the host for
+            host ``like``, unless ``out`` itself is a device array).
+    Returns:
+        ``out`` when given, else ``result`` itself (host ``like``) or a new array of ``like``'s kind.
+    Raises:
+        TypeError: ``out`` has another dtype, is a JAX array or is not native-endian.
+        ValueError: ``out`` has another shape, is not contiguous and writable, or lies on another device.
+    """
+    result = np.ascontiguousarray(result)
+    device_like = _device_array(like)
+    if out is None and not device_like:
+        return result
+    if device_like:
+        call = Call(None, {"like": (like, ())}, allow_int=("like",))
+    else:
+        # the launch device is out's (the host for NumPy out); result itself stands in for the host argument
+        call = Call(read_out("out", out).device or "cpu", {"like": (result, ())}, allow_int=("like",))
+    o = call.output((), dtype=result.dtype, out=out, batch=result.shape)
+    if result.size:
+        src = wp.array(result.reshape(o.dev.shape), dtype=wp_scalar(result.dtype), device="cpu")
+        wp.copy(o.dev, src)
+    return o.result()

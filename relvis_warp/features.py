@@ -32,8 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._arrays import to_numpy
-from ._results import host_result
+from ._arrays import host_result, to_numpy
 from .errors import InputError, RelvisError
 
 __all__ = [

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._results import host_result
+from .._arrays import host_result
 from ..errors import InputError
 from .matching import read_points
 
