@@ -301,3 +301,9 @@ def test_readme_layout_names_every_module():
         assert f"{package.rpartition('.')[2]}/" in block, f"{package} is not in the Layout"
     files = {p.name for p in ROOT.rglob("*.py") if ".git" not in p.parts}
     assert sorted(names - files) == [], "the Layout names modules that do not exist"
+
+
+def test_every_package_is_in_the_distribution():
+    tomllib = pytest.importorskip("tomllib")
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert sorted(PACKAGES - set(setup["packages"])) == [], "a subpackage a plain (non-editable) install would miss"
