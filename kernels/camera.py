@@ -15,7 +15,9 @@ from types import SimpleNamespace
 
 import warp as wp
 
-FLOATS = (wp.float32, wp.float64)
+from .common import FLOATS, count_invalid, flat_index
+from .common import KERNELS as _COMMON
+from .registry import KernelTable
 
 
 def _build(T):
@@ -32,6 +34,7 @@ def _build(T):
     one = T(1.0)
     nan = T(float("nan"))
     sfx = T.__name__
+    nan_m33 = _COMMON[T].nan_m33
 
     @wp.func
     def positive(x: T) -> wp.bool:
@@ -39,18 +42,10 @@ def _build(T):
         return x > zero and wp.isfinite(x)
 
     @wp.func
-    def flat_index(i: int, j: int, k: int, l: int, n1: int, n2: int, n3: int) -> wp.int64:
-        return ((wp.int64(i) * wp.int64(n1) + wp.int64(j)) * wp.int64(n2) + wp.int64(k)) * wp.int64(n3) + wp.int64(l)
-
-    @wp.func
-    def nan33() -> m33:
-        return m33(nan, nan, nan, nan, nan, nan, nan, nan, nan)
-
-    @wp.func
     def intrinsic_mat(fx: T, fy: T, cx: T, cy: T, skew: T) -> m33:
         """Eq. 49: K = [[fx, gamma, u0], [0, fy, v0], [0, 0, 1]]; NaN unless fx, fy > 0 and all are finite."""
         if not (positive(fx) and positive(fy) and wp.isfinite(cx) and wp.isfinite(cy) and wp.isfinite(skew)):
-            return nan33()
+            return nan_m33()
         return m33(fx, skew, cx, zero, fy, cy, zero, zero, one)
 
     @wp.func
@@ -75,7 +70,7 @@ def _build(T):
             # Eq. 50: fx = F / px, fy = F / py
             out[i, j, k, l] = intrinsic_mat(f / sx, f / sy, u0[i, j, k, l], v0[i, j, k, l], skew[i, j, k, l])
         else:
-            out[i, j, k, l] = nan33()
+            out[i, j, k, l] = nan_m33()
 
     @wp.kernel(enable_backward=False, name=f"_intrinsics_pixels_{sfx}")
     def _intrinsics_pixels(fx: wp.array4d(dtype=T), fy: wp.array4d(dtype=T), cx: wp.array4d(dtype=T),
@@ -88,15 +83,13 @@ def _build(T):
     def _check_positive(x: wp.array4d(dtype=T), counts: wp.array(dtype=wp.int64)):
         i, j, k, l = wp.tid()
         if not positive(x[i, j, k, l]):
-            wp.atomic_add(counts, 0, wp.int64(1))
-            wp.atomic_min(counts, 1, flat_index(i, j, k, l, x.shape[1], x.shape[2], x.shape[3]))
+            count_invalid(counts, flat_index(i, j, k, l, x.shape[1], x.shape[2], x.shape[3]))
 
     @wp.kernel(enable_backward=False, name=f"_check_finite_{sfx}")
     def _check_finite(x: wp.array4d(dtype=T), counts: wp.array(dtype=wp.int64)):
         i, j, k, l = wp.tid()
         if not wp.isfinite(x[i, j, k, l]):
-            wp.atomic_add(counts, 0, wp.int64(1))
-            wp.atomic_min(counts, 1, flat_index(i, j, k, l, x.shape[1], x.shape[2], x.shape[3]))
+            count_invalid(counts, flat_index(i, j, k, l, x.shape[1], x.shape[2], x.shape[3]))
 
     @wp.kernel(enable_backward=False, name=f"_projection_{sfx}")
     def _projection(K: wp.array4d(dtype=m33), R: wp.array4d(dtype=m33), t: wp.array4d(dtype=v3),
@@ -219,4 +212,6 @@ def _build(T):
 
 
 #: kernels by Warp scalar type, declared at import (one overload per float dtype)
-KERNELS = {T: _build(T) for T in FLOATS}
+KERNELS = KernelTable(_build, keys=FLOATS)
+
+__all__ = ["KERNELS"]

@@ -11,7 +11,9 @@ from types import SimpleNamespace
 
 import warp as wp
 
-FLOATS = (wp.float32, wp.float64)
+from .common import FLOATS, count_invalid, flat_index
+from .common import KERNELS as _COMMON
+from .registry import KernelTable
 
 #: grid-stride kernels (boost, rotate4d): CUDA blocks of STRIDED_BLOCK threads, ``strided_blocks`` of them per SM
 #: (in each kernel namespace). Their launch bounds (STRIDED_BLOCK, strided_blocks) cap registers at
@@ -29,6 +31,7 @@ def _build(T):
     half = T(0.5)
     nan = T(float("nan"))
     sfx = T.__name__
+    nan_m44 = _COMMON[T].nan_m44
 
     @wp.func
     def valid_beta(b: v3) -> wp.bool:
@@ -41,21 +44,12 @@ def _build(T):
         return one / wp.sqrt((one - bm) * (one + bm))
 
     @wp.func
-    def flat_index(i: int, j: int, k: int, l: int, n1: int, n2: int, n3: int) -> wp.int64:
-        """C-order flat index of (i, j, k, l) in a 4-D batch (int64: batches may exceed 2^31)."""
-        return ((wp.int64(i) * wp.int64(n1) + wp.int64(j)) * wp.int64(n2) + wp.int64(k)) * wp.int64(n3) + wp.int64(l)
-
-    @wp.func
     def log1p(x: T) -> T:
         # Goldberg's trick: log(u) * x / (u - 1) cancels the rounding of u = 1 + x (Warp has no log1p)
         u = one + x
         if u == one:
             return x
         return wp.log(u) * x / (u - one)
-
-    @wp.func
-    def nan_mat() -> m44:
-        return m44(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan)
 
     @wp.func
     def boost_vec_pre(x: v4, b: v3, g: T, c: T) -> v4:
@@ -77,7 +71,7 @@ def _build(T):
     def boost_mat(b: v3) -> m44:
         """The general passive boost matrix tau_Gamma of Eq. 8."""
         if not valid_beta(b):
-            return nan_mat()
+            return nan_m44()
         g = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
         c = g * g / (one + g)
         # zero - g b keeps +0.0 (not -0.0) at b = 0, so beta = 0 is the identity bit for bit
@@ -131,7 +125,7 @@ def _build(T):
         b = sign * speed[i, j, k, l]
         m = wp.identity(n=4, dtype=T)
         if not (wp.abs(b) < one):
-            m = nan_mat()
+            m = nan_m44()
         else:
             g = gamma_of_speed(wp.abs(b))
             a = axis + 1
@@ -354,17 +348,13 @@ def _build(T):
     def _check_beta(beta: wp.array4d(dtype=v3), counts: wp.array(dtype=wp.int64)):
         i, j, k, l = wp.tid()
         if not valid_beta(beta[i, j, k, l]):
-            flat = flat_index(i, j, k, l, beta.shape[1], beta.shape[2], beta.shape[3])
-            wp.atomic_add(counts, 0, wp.int64(1))
-            wp.atomic_min(counts, 1, flat)
+            count_invalid(counts, flat_index(i, j, k, l, beta.shape[1], beta.shape[2], beta.shape[3]))
 
     @wp.kernel(enable_backward=False, name=f"_check_speed_{sfx}")
     def _check_speed(speed: wp.array4d(dtype=T), counts: wp.array(dtype=wp.int64)):
         i, j, k, l = wp.tid()
         if not (wp.abs(speed[i, j, k, l]) < one):
-            flat = flat_index(i, j, k, l, speed.shape[1], speed.shape[2], speed.shape[3])
-            wp.atomic_add(counts, 0, wp.int64(1))
-            wp.atomic_min(counts, 1, flat)
+            count_invalid(counts, flat_index(i, j, k, l, speed.shape[1], speed.shape[2], speed.shape[3]))
 
     @wp.kernel(enable_backward=False, name=f"_valid_beta_{sfx}")
     def _valid_beta(beta: wp.array4d(dtype=v3), out: wp.array4d(dtype=wp.uint8)):
@@ -390,4 +380,6 @@ def _build(T):
 
 
 #: kernels by Warp scalar type, declared at import (one overload per float dtype)
-KERNELS = {T: _build(T) for T in FLOATS}
+KERNELS = KernelTable(_build, keys=FLOATS)
+
+__all__ = ["STRIDED_BLOCK", "KERNELS"]

@@ -17,6 +17,8 @@ the kernel evaluates the surface at the point scaled to max-norm 1, so no power 
 overflows or underflows. Everything is computed in float64, whatever the output type; the output is
 ``float32(m)`` or ``uint8 = floor(255 float32(m) + 1/2)``, optionally inverted (1 - m) and thresholded first.
 
+The module-level ``wp.func`` helpers are float64 throughout: one definition serves every key of ``KERNELS``.
+
 Row kernels: thread (r, cc) handles columns [cc chunk, (cc + 1) chunk) of row r (a whole row on the CPU, where
 ``relvis_warp.mask`` launches bands of rows side by side: the mask kernel's rows start at ``row0``).
 """
@@ -27,17 +29,15 @@ from types import SimpleNamespace
 import warp as wp
 
 from .metric import KERNELS as _METRIC
-
-FLOATS = (wp.float32, wp.float64)
+from .registry import KernelTable
 
 #: codes of the mask forms (relvis_warp.mask.FORMS)
 FORM_CARTESIAN = 0
 FORM_PARABOLIC = 1
+#: the Warp scalar types of the masks ``apply_mask`` takes (KERNELS' keys)
+MASK_TYPES = (wp.uint8, wp.float32, wp.float64)
 
-_M64 = _METRIC[wp.float64]
-_surface_value = _M64.surface_value
-
-_F64 = wp.float64
+_SURFACE_VALUE = _METRIC[wp.float64].surface_value
 _ZERO = wp.float64(0.0)
 _HALF = wp.float64(0.5)
 _ONE = wp.float64(1.0)
@@ -66,7 +66,7 @@ def mask_value(r: int, c: int, u: wp.float64, v: wp.float64, isx: wp.float64, is
         return _NAN
     if n == _ZERO:
         return _ZERO
-    f = _surface_value(p / n, quantity)
+    f = _SURFACE_VALUE(p / n, quantity)
     t = n * wp.pow(wp.abs(f), inv_degree) / g_ref
     return t / (_ONE + t)
 
@@ -93,9 +93,52 @@ def to_u8(mf: wp.float32) -> wp.uint8:
     return wp.uint8(wp.floor(wp.float64(255.0) * wp.float64(mf) + _HALF))
 
 
+@wp.func
+def scale_by_u8(a: wp.uint8, m: wp.uint8) -> wp.uint8:
+    """round(a m / 255) exactly in integers; 255 is odd, so a m / 255 is never halfway between two integers."""
+    return wp.uint8((wp.int32(a) * wp.int32(m) + 127) // 255)
+
+
+@wp.func
+def scale_by_float(a: wp.uint8, m: wp.float64) -> wp.uint8:
+    """round(a m), ties up, with m clipped to [0, 1] and NaN taken as 0 (float32 masks are widened exactly)."""
+    w = m
+    if not (w > _ZERO):  # NaN and negatives
+        w = _ZERO
+    if w > _ONE:
+        w = _ONE
+    return wp.uint8(wp.floor(wp.float64(a) * w + _HALF))
+
+
 def _build(T):
-    v2 = wp.types.vector(2, T)
+    """The kernels of Warp scalar type ``T``: ``apply_mask`` for a mask of type T (uint8, float32 or float64) and, for
+    a float T, ``mask[OT]``: the mask of a centre of type T with output type OT (float32 or uint8)."""
     sfx = T.__name__
+    if T == wp.uint8:
+
+        @wp.kernel(enable_backward=False, name=f"_apply_mask_{sfx}")
+        def _apply_u8(image: wp.array3d(dtype=wp.uint8), mask: wp.array2d(dtype=T),
+                      out: wp.array3d(dtype=wp.uint8), chunk: int):
+            r, cc = wp.tid()
+            c0 = cc * chunk
+            for c in range(c0, wp.min(c0 + chunk, out.shape[1])):
+                mv = mask[r, c]
+                for ch in range(out.shape[2]):
+                    out[r, c, ch] = scale_by_u8(image[r, c, ch], mv)
+
+        return SimpleNamespace(apply_mask=_apply_u8)
+
+    v2 = wp.types.vector(2, T)
+
+    @wp.kernel(enable_backward=False, name=f"_apply_mask_{sfx}")
+    def _apply_float(image: wp.array3d(dtype=wp.uint8), mask: wp.array2d(dtype=T), out: wp.array3d(dtype=wp.uint8),
+                     chunk: int):
+        r, cc = wp.tid()
+        c0 = cc * chunk
+        for c in range(c0, wp.min(c0 + chunk, out.shape[1])):
+            mv = wp.float64(mask[r, c])
+            for ch in range(out.shape[2]):
+                out[r, c, ch] = scale_by_float(image[r, c, ch], mv)
 
     def make(OT, u8: int):
         # one body for both output types: the float mask, or its 8-bit rounding
@@ -119,56 +162,13 @@ def _build(T):
 
         return _mask
 
-    return SimpleNamespace(mask={wp.float32: make(wp.float32, 0), wp.uint8: make(wp.uint8, 1)})
+    return SimpleNamespace(apply_mask=_apply_float, mask={wp.float32: make(wp.float32, 0), wp.uint8: make(wp.uint8, 1)})
 
 
-@wp.func
-def scale_by_u8(a: wp.uint8, m: wp.uint8) -> wp.uint8:
-    """round(a m / 255) exactly in integers; 255 is odd, so a m / 255 is never halfway between two integers."""
-    return wp.uint8((wp.int32(a) * wp.int32(m) + 127) // 255)
+#: kernels by Warp scalar type, declared at import: the mask types (uint8 has ``apply_mask`` only)
+KERNELS = KernelTable(_build, keys=MASK_TYPES)
 
-
-@wp.func
-def scale_by_float(a: wp.uint8, m: wp.float64) -> wp.uint8:
-    """round(a m), ties up, with m clipped to [0, 1] and NaN taken as 0 (float32 masks are widened exactly)."""
-    w = m
-    if not (w > _ZERO):  # NaN and negatives
-        w = _ZERO
-    if w > _ONE:
-        w = _ONE
-    return wp.uint8(wp.floor(wp.float64(a) * w + _HALF))
-
-
-def _build_apply(M):
-    sfx = M.__name__
-    if M == wp.uint8:
-
-        @wp.kernel(enable_backward=False, name=f"_apply_mask_{sfx}")
-        def _apply_u8(image: wp.array3d(dtype=wp.uint8), mask: wp.array2d(dtype=M),
-                      out: wp.array3d(dtype=wp.uint8), chunk: int):
-            r, cc = wp.tid()
-            c0 = cc * chunk
-            for c in range(c0, wp.min(c0 + chunk, out.shape[1])):
-                mv = mask[r, c]
-                for ch in range(out.shape[2]):
-                    out[r, c, ch] = scale_by_u8(image[r, c, ch], mv)
-
-        return _apply_u8
-
-    @wp.kernel(enable_backward=False, name=f"_apply_mask_{sfx}")
-    def _apply_float(image: wp.array3d(dtype=wp.uint8), mask: wp.array2d(dtype=M), out: wp.array3d(dtype=wp.uint8),
-                     chunk: int):
-        r, cc = wp.tid()
-        c0 = cc * chunk
-        for c in range(c0, wp.min(c0 + chunk, out.shape[1])):
-            mv = wp.float64(mask[r, c])
-            for ch in range(out.shape[2]):
-                out[r, c, ch] = scale_by_float(image[r, c, ch], mv)
-
-    return _apply_float
-
-
-#: mask kernels by the Warp scalar type of the centre, then by output type (float32, uint8)
-KERNELS = {T: _build(T) for T in FLOATS}
-#: apply_mask kernels by the mask's Warp scalar type
-APPLY = {M: _build_apply(M) for M in (wp.uint8, wp.float32, wp.float64)}
+__all__ = [
+    "FORM_CARTESIAN", "FORM_PARABOLIC", "MASK_TYPES", "KERNELS", "mask_value", "finish", "to_u8", "scale_by_u8",
+    "scale_by_float",
+]

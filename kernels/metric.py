@@ -33,7 +33,8 @@ from types import SimpleNamespace
 
 import warp as wp
 
-FLOATS = (wp.float32, wp.float64)
+from .common import FLOATS
+from .registry import KernelTable
 
 #: number of paths (Eq. 38-43) and of directions (Eq. 44-46)
 N_PATHS = 6
@@ -224,4 +225,6 @@ def _build(T):
 
 
 #: kernels by Warp scalar type, declared at import (one overload per float dtype)
-KERNELS = {T: _build(T) for T in FLOATS}
+KERNELS = KernelTable(_build, keys=FLOATS)
+
+__all__ = ["N_PATHS", "N_DIRECTIONS", "Q_DET", "Q_TRACE", "Q_FROBENIUS", "KERNELS"]

@@ -13,10 +13,11 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from .common import FLOATS
+from .common import KERNELS as _COMMON
 from .lorentz import KERNELS as _LORENTZ
 from .lorentz import STRIDED_BLOCK
-
-FLOATS = (wp.float32, wp.float64)
+from .registry import KernelTable
 
 # (a, b, sign) per plane, in Eq. 27's order of appearance; names are the rotation planes
 PLANES = {
@@ -42,6 +43,7 @@ def _build(T):
     lz = _LORENTZ[T]
     valid_beta = lz.valid_beta_func
     gamma_of_speed = lz.gamma_of_speed
+    nan_m44 = _COMMON[T].nan_m44
 
     @wp.func
     def plane(a: int, b: int, s: T, angle: T) -> m44:
@@ -91,14 +93,6 @@ def _build(T):
         # tau_Gamma = Gamma |beta| = sinh(chi)
         bm = wp.sqrt(wp.dot(b, b))
         return gamma_of_speed(bm) * bm
-
-    @wp.func
-    def nan_m44() -> m44:
-        m = m44()
-        for i in range(4):
-            for j in range(4):
-                m[i, j] = nan
-        return m
 
     @wp.kernel(enable_backward=False, name=f"_plane_rotation_{sfx}")
     def _plane_rotation(angle: wp.array4d(dtype=T), a: int, b: int, s: T, out: wp.array4d(dtype=m44)):
@@ -262,4 +256,7 @@ def _build(T):
     )
 
 
-KERNELS = {T: _build(T) for T in FLOATS}
+#: kernels by Warp scalar type, declared at import (one overload per float dtype)
+KERNELS = KernelTable(_build, keys=FLOATS)
+
+__all__ = ["PLANES", "KERNELS"]

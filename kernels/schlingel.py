@@ -19,7 +19,8 @@ from types import SimpleNamespace
 
 import warp as wp
 
-FLOATS = (wp.float32, wp.float64)
+from .common import FLOATS
+from .registry import KernelTable
 
 #: output row order of the projection kernels: (first, second) axis index into [zeta, x, y, z], Eq. 11-16
 PLANE_AXES = ((1, 0), (2, 0), (1, 2), (2, 3), (1, 3), (3, 0))
@@ -139,4 +140,6 @@ def _build(T):
 
 
 #: kernels by Warp scalar type, declared at import (one overload per float dtype)
-KERNELS = {T: _build(T) for T in FLOATS}
+KERNELS = KernelTable(_build, keys=FLOATS)
+
+__all__ = ["PLANE_AXES", "FORM_UNRESTRICTED", "FORM_POSITIVE", "FORM_TEMPORAL_POSITIVE", "KERNELS"]

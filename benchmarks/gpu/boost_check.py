@@ -30,11 +30,10 @@ import time
 
 import numpy as np
 import warp as wp
-from relvis_warp.kernels.lorentz import KERNELS
 
 import relvis_warp as rv
 from relvis_warp import launch_plan
-from relvis_warp._arrays import Call
+from relvis_warp.kernels.lorentz import KERNELS
 
 BETA = (0.3, -0.4, 0.5)
 ANGLES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
@@ -130,8 +129,9 @@ def main(argv=None) -> int:
         print(f"{'copy':8} {dt.__name__:8} {'':8} {t_copy * 1e3:9.4f} {moved / t_copy / 1e9:8.1f} {100.0:7.1f}")
         beta = wp.array(np.array(BETA, dt), dtype=wdt, device=device)
         ang = [wp.array(np.array([a], dt), dtype=wdt, device=device) for a in ANGLES]
-        call = Call(device, {"x": (x, (4,)), "beta": (beta, (3,))})
-        grid = launch_plan.strided_plan(call, "x", ("beta",), KERNELS[wdt].strided_blocks)
+        # one velocity, contiguous vectors: the grid-stride plan on CUDA, the rows on the CPU
+        strided = device.is_cuda and 0 < n <= 2**30
+        grid = launch_plan.strided_threads(device, n, KERNELS[wdt].strided_blocks) if strided else 0
         print(f"  default plan for one velocity here: {f'grid-stride, {grid} threads' if grid else 'row kernels'}")
         steps = {
             "boost": lambda x=x, out=out, beta=beta: rv.boost(x, beta, out=out, check=False),
