@@ -11,10 +11,18 @@ Conventions (CONVENTIONS.md, "Camera"; docs/equations.md):
   temporal component passes through unchanged (the image has no time axis, so K has nothing to scale it by).
   :func:`sensor_projection` is Eq. 52-54 with that reading, :func:`projection4d` the 4D form of Eq. 51.
 
-Every function takes ``device`` ("cpu", "cuda:0", or None: see :func:`relvis_warp.default_device`) and returns
-the caller's kind of array (``relvis_warp._arrays``). Functions with ``check`` raise ``ValueError`` naming the
-argument, the number of invalid entries and the first one when ``check=True``; ``check=False`` is the
-graph-safe path (no host sync) and writes NaN instead.
+Every function takes ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.device``, or None: the arguments'
+device, else :func:`relvis_warp.default_device`) and ``out``, and returns the kind and float dtype of its first
+array argument, or of the argument its docstring names (``relvis_warp._arrays``). Functions with ``check`` raise
+``ValueError`` naming the argument, the number of invalid entries and the first one when ``check=True``;
+``check=False`` is the graph-safe path (no host sync) and writes NaN instead.
+
+Argument errors, common to every function (the Raises sections refer to them): ``ValueError`` for a wrong trailing
+shape, batch shapes that do not broadcast, arguments on different devices (or not on ``device``), an unknown
+device, or an ``out`` of the wrong shape or not writable in place; ``TypeError`` for values that are not float32 or
+float64 numbers (integer host arrays are converted when exact), a device array of another float dtype than the
+result's, or an ``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a ``TypeError``)
+for a torch tensor that requires grad while autograd records.
 """
 
 from __future__ import annotations
@@ -53,8 +61,17 @@ def intrinsics(F, px, py, u0, v0, skew=0.0, *, check: bool = True, dtype=None, o
         check: raise ``ValueError`` (naming the argument and its first bad value) unless F, px, py are > 0 and
             finite and u0, v0, skew finite; ``check=False`` writes NaN matrices for such entries instead.
         dtype: float32 or float64 when no argument is an array (default: the first array's dtype, else float64).
+        out: optional ``(..., 3, 3)`` buffer of the dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3, 3)``, the batch shapes of all arguments broadcast (Eq. 49-50; see docs/equations.md).
+        ``(..., 3, 3)`` in pixels (the last row ``[0, 0, 1]``), the batch shapes of all arguments broadcast, the kind
+        of the first array argument (NumPy when none is an array) (Eq. 49-50; see docs/equations.md).
+
+    Raises:
+        ValueError: with ``check=True``, an invalid entry (naming the argument, the count and the first index); the
+            argument errors of the module docstring.
+        TypeError: a ``dtype`` other than float32 or float64; the argument errors of the module docstring.
     """
     call = Call(device, {"F": (F, ()), "px": (px, ()), "py": (py, ()), "u0": (u0, ()), "v0": (v0, ()),
                          "skew": (skew, ())}, dtype=dtype)
@@ -74,9 +91,17 @@ def intrinsics_from_pixels(fx, fy, cx, cy, skew=0.0, *, check: bool = True, dtyp
 
     Args:
         fx, fy: focal lengths in pixels, ``(...)``, > 0; cx, cy: optical centre (u0, v0) in pixels; skew: gamma.
-        check, dtype: as :func:`intrinsics`.
+        check, dtype: as :func:`intrinsics` (fx and fy must be > 0 and finite, cx, cy and skew finite).
+        out: optional ``(..., 3, 3)`` buffer of the dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3, 3)`` (Eq. 49; see docs/equations.md).
+        ``(..., 3, 3)`` in pixels, the kind of the first array argument (NumPy when none is an array) (Eq. 49; see
+        docs/equations.md).
+
+    Raises:
+        ValueError: with ``check=True``, an invalid entry; the argument errors of the module docstring.
+        TypeError: a ``dtype`` other than float32 or float64; the argument errors of the module docstring.
     """
     call = Call(device, {"fx": (fx, ()), "fy": (fy, ()), "cx": (cx, ()), "cy": (cy, ()), "skew": (skew, ())},
                 dtype=dtype)
@@ -95,8 +120,15 @@ def projection(K, R, T, *, out=None, device=None):
         K: intrinsics ``(..., 3, 3)``; R: rotations world -> camera ``(..., 3, 3)`` (not checked for
             orthogonality); T: translations ``(..., 3)`` (the world origin in camera coordinates); batches
             broadcast.
+        out: optional ``(..., 3, 4)`` buffer of K's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3, 4)`` = ``[K R | K T]`` (Eq. 51; see docs/equations.md). Non-finite inputs propagate.
+        ``(..., 3, 4)`` = ``[K R | K T]`` (Eq. 51; see docs/equations.md), the kind and dtype of ``K``. Non-finite
+        inputs propagate.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"K": (K, (3, 3)), "R": (R, (3, 3)), "T": (T, (3,))})
     res = call.output((3, 4), out=out)
@@ -123,8 +155,17 @@ def project_points(M, X, *, check: bool = False, return_valid: bool = False, out
             kind and dtype of the result.
         check: raise ``ValueError`` naming the number of such points and the first index (reads back to the host).
         return_valid: also return a uint8 mask, 1 where the point projects to a finite pixel in front.
+        out: optional ``(..., 2)`` buffer of X's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 2)`` pixel coordinates (and the mask).
+        ``(..., 2)`` pixel coordinates ``(u, v)``, the kind and dtype of ``X`` (and, with ``return_valid``, the
+        uint8 ``(...)`` mask: ``(uv, valid)``).
+
+    Raises:
+        ValueError: ``M`` not ``(..., 3, 4)`` or ``(..., 3, 5)``, ``X`` of a size that does not fit ``M``; with
+            ``check=True``, a point that does not project in front; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"M": (M, (3, None)), "X": (X, (None,))}, primary="X")
     nc = call.args["M"].inner[1]
@@ -171,8 +212,14 @@ def sensor_projection(K, s, R=None, *, out=None, device=None):
             ``[s_zeta, s_x, s_y, s_z]``, e.g. with ``s_zeta = 0`` when the sample has no temporal part);
             R: optional sensor-to-camera rotations ``(..., 3, 3)``; batches broadcast. ``s`` decides the kind
             and dtype of the result.
+        out: optional ``(..., 4)`` buffer of s's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 4)`` (Eq. 52-54; see docs/equations.md). Non-finite inputs propagate.
+        ``(..., 4)``, the kind and dtype of ``s`` (Eq. 52-54; see docs/equations.md). Non-finite inputs propagate.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     if R is None:
         R = np.eye(3)
@@ -205,9 +252,19 @@ def projection4d(K, psi, theta, phi, T, beta, *, time_row: bool = False, check: 
     Args:
         K: ``(..., 3, 3)``; psi, theta, phi: angles in radians ``(...)``; T: spatial translations ``(..., 3)`` in
             metres; beta: velocities ``(..., 3)``; batches broadcast.
+        time_row: return all of ``M4`` ``(..., 4, 5)``, the transformed time row included.
         check: as :func:`relvis_warp.dof_four_vector` (|beta| >= 1 or non-finite beta raises; ``False``: NaN).
+        out: optional buffer of the result's shape and K's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3, 5)``, or ``(..., 4, 5)`` with ``time_row=True`` (Eq. 51, 33; see docs/equations.md).
+        ``(..., 3, 5)``, or ``(..., 4, 5)`` with ``time_row=True`` (Eq. 51, 33; see docs/equations.md), the kind and
+        dtype of ``K``.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity (naming ``beta``); the argument errors of the module
+            docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"K": (K, (3, 3)), "psi": (psi, ()), "theta": (theta, ()), "phi": (phi, ()),
                          "T": (T, (3,)), "beta": (beta, (3,))})

@@ -11,6 +11,16 @@ Every function takes ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.dev
 (|beta| >= 1, NaN or inf) raises ``ValueError`` naming the number of invalid entries and the first
 index. ``check=False`` is the graph-safe path: no host sync, invalid entries give NaN, and
 ``return_valid=True`` returns a uint8 validity mask alongside.
+
+Results follow the package rule (``relvis_warp._arrays``): the kind (NumPy, ``wp.array``, torch, ...) and float
+dtype of the first array argument, on its device; ``out=`` takes a buffer to write into instead.
+
+Argument errors, common to every function (the Raises sections refer to them): ``ValueError`` for a wrong trailing
+shape, batch shapes that do not broadcast, arguments on different devices (or not on ``device``), an unknown
+device, or an ``out`` of the wrong shape or not writable in place; ``TypeError`` for values that are not float32 or
+float64 numbers (integer host arrays are converted when exact), a device array of another float dtype than the
+first array's, or an ``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a
+``TypeError``) for a torch tensor that requires grad while autograd records.
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ _AXES = {"x": 0, "y": 1, "z": 2, 0: 0, 1: 1, 2: 2}
 #: vectors per CUDA thread when one velocity is shared along a row (measured on an H100: benchmarks/NOTES.md)
 GPU_CHUNK_BOOST = 1
 _INVALID = "|beta| >= 1 or not finite"
+
 
 def _rows_flat(call: Call, x: str, res) -> int:
     """1 when the four-vectors of argument ``x`` and of the output lie contiguously along each launch row (the CPU
@@ -94,8 +105,19 @@ def lorentz_factor(beta, *, check: bool = True, return_valid: bool = False, out=
             array (NumPy, torch, JAX), read as a speed along any axis, so ``lorentz_factor(0.6) == 1.25`` and
             the sign does not matter. A 1-d array is always a velocity (shape ``(3,)``), never a list of speeds:
             for speeds ``s`` along x use ``boost_matrix(s, axis="x")[..., 0, 0]`` or stack ``(s, 0, 0)``.
+        check: raise for an invalid velocity (|beta| >= 1 or not finite); False: NaN instead, no host sync.
+        return_valid: also return the uint8 validity mask ``(...)`` (1 where |beta| < 1 and finite).
+        out: optional buffer ``(...)`` of beta's dtype.
+        device: the launch device (default: the arguments' device, else :func:`relvis_warp.default_device`).
+
     Returns:
-        Gamma, shape ``(...)`` (``()`` for a speed), >= 1 (NaN for invalid entries when ``check=False``).
+        Gamma (dimensionless), shape ``(...)`` (``()`` for a speed), >= 1 (NaN for invalid entries when
+        ``check=False``), the kind and dtype of ``beta``; with ``return_valid``, ``(Gamma, valid)``.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity (naming the count and the first index); the argument
+            errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     return _of_velocity("lorentz_factor", beta, check, return_valid, out, device)
 
@@ -106,8 +128,15 @@ def rapidity(beta, *, check: bool = True, return_valid: bool = False, out=None, 
     Args:
         beta: velocities v/c, shape ``(..., 3)``; or one speed (a Python number or a 0-d array, as in
             :func:`lorentz_factor`): ``rapidity(-0.6) == rapidity(0.6) == artanh(0.6)``.
+        check, return_valid, out, device: as :func:`lorentz_factor`.
+
     Returns:
-        chi >= 0, shape ``(...)`` (``()`` for a speed).
+        chi >= 0 (dimensionless), shape ``(...)`` (``()`` for a speed), the kind and dtype of ``beta``; with
+        ``return_valid``, ``(chi, valid)``.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     return _of_velocity("rapidity", beta, check, return_valid, out, device)
 
@@ -121,8 +150,19 @@ def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, r
             signed speeds ``(...)`` along that axis.
         axis: None for the general boost.
         active: the active boost (= passive boost by -beta) instead of the paper's passive one.
+        check: raise for an invalid velocity or speed (|beta| >= 1 or not finite); False: NaN matrices instead.
+        return_valid: also return the uint8 validity mask ``(...)``.
+        out: optional buffer ``(..., 4, 4)`` of beta's dtype.
+        device: as :func:`lorentz_factor`.
+
     Returns:
-        ``(..., 4, 4)`` matrices acting on ``[zeta, x, y, z]``; exactly the identity at beta = 0.
+        ``(..., 4, 4)`` matrices acting on ``[zeta, x, y, z]`` (dimensionless), the kind and dtype of ``beta``;
+        exactly the identity at beta = 0. With ``return_valid``, ``(matrices, valid)``.
+
+    Raises:
+        ValueError: an ``axis`` other than None, "x", "y", "z", 0, 1, 2; with ``check=True``, an invalid velocity;
+            the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     sign = -1.0 if active else 1.0
     if axis is None:
@@ -147,10 +187,21 @@ def boost(x, beta, *, active: bool = False, check: bool = True, return_valid: bo
     """Boost four-vectors without forming matrices: x' = tau_Gamma(beta) x (Eq. 8, passive by default).
 
     Args:
-        x: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]``.
-        beta: velocities ``(..., 3)``; batch shapes broadcast with ``x``.
+        x: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]`` (zeta = c t and x, y, z in metres).
+        beta: velocities v/c ``(..., 3)``; batch shapes broadcast with ``x``.
+        active: the active boost (= passive boost by -beta).
+        check: raise for an invalid velocity; False: NaN four-vectors instead, no host sync.
+        return_valid: also return the uint8 validity mask of ``beta``'s batch, broadcast to the result's.
+        out: optional buffer of the result's shape and x's dtype.
+        device: as :func:`lorentz_factor`.
+
     Returns:
-        boosted four-vectors, shape ``broadcast(x.batch, beta.batch) + (4,)``, the kind and dtype of ``x``.
+        boosted four-vectors in metres, shape ``broadcast(x.batch, beta.batch) + (4,)``, the kind and dtype of ``x``;
+        with ``return_valid``, ``(x', valid)``.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"x": (x, (4,)), "beta": (beta, (3,))})
     _checked(call, "beta", check)
@@ -178,7 +229,15 @@ def compose(a, b, *, out=None, device=None):
     """Matrix product ``a @ b`` of batched 4x4 transforms: apply ``b`` first, then ``a``.
 
     Args:
-        a, b: ``(..., 4, 4)``; batch shapes broadcast.
+        a, b: ``(..., 4, 4)``, float32 or float64; batch shapes broadcast.
+        out: optional ``(..., 4, 4)`` buffer of a's dtype.
+        device: as :func:`lorentz_factor`.
+
+    Returns:
+        ``(..., 4, 4)``, the broadcast batch, the kind and dtype of ``a``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"a": (a, (4, 4)), "b": (b, (4, 4))})
     res = call.output((4, 4), out=out)
@@ -189,7 +248,18 @@ def compose(a, b, *, out=None, device=None):
 def inverse(L, *, out=None, device=None):
     """Inverse of Lorentz matrices as eta L^T eta (exact for any L with L^T eta L = eta).
 
-    For a boost this equals the boost by -beta. Args: ``L`` ``(..., 4, 4)``.
+    For a boost this equals the boost by -beta. Nothing checks that ``L`` is a Lorentz matrix.
+
+    Args:
+        L: Lorentz matrices ``(..., 4, 4)``, float32 or float64.
+        out: optional ``(..., 4, 4)`` buffer of L's dtype.
+        device: as :func:`lorentz_factor`.
+
+    Returns:
+        ``(..., 4, 4)``, the kind and dtype of ``L``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"L": (L, (4, 4))})
     res = call.output((4, 4), out=out)
@@ -202,6 +272,17 @@ def boost_velocity(L, *, out=None, device=None):
 
     For ``L = R @ boost_matrix(u)`` (a rotation after a boost) this is ``u``: with ``L`` the
     composition of two boosts it gives the relativistic velocity addition.
+
+    Args:
+        L: passive Lorentz transforms ``(..., 4, 4)``, float32 or float64.
+        out: optional ``(..., 3)`` buffer of L's dtype.
+        device: as :func:`lorentz_factor`.
+
+    Returns:
+        velocities v/c ``(..., 3)``, the kind and dtype of ``L`` (non-finite where L[0, 0] = 0).
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"L": (L, (4, 4))})
     res = call.output((3,), out=out)
@@ -209,20 +290,35 @@ def boost_velocity(L, *, out=None, device=None):
     return res.result()
 
 
-def wigner_rotation(beta1, beta2, *, check: bool = True, device=None):
+def wigner_rotation(beta1, beta2, *, check: bool = True, out=None, device=None):
     """Thomas-Wigner rotation of two successive boosts: boost(beta2) @ boost(beta1) = R @ boost(u).
 
     Args:
-        beta1: the first boost's velocity ``(..., 3)``; beta2: the second's, measured in the first's frame.
+        beta1: the first boost's velocity v/c ``(..., 3)``.
+        beta2: the second's ``(..., 3)``, measured in the first's frame; batches broadcast.
+        check: raise for an invalid velocity in either; False: NaN results instead, no host sync.
+        out: optional pair ``(R, u)`` of buffers ``(..., 4, 4)`` and ``(..., 3)`` of beta1's dtype (either may be
+            None).
+        device: as :func:`lorentz_factor`.
+
     Returns:
         ``(R, u)``: rotations ``(..., 4, 4)`` (R[0, 0] = 1; the identity for collinear boosts) and the
-        composed velocity ``u`` ``(..., 3)``.
+        composed velocity ``u`` ``(..., 3)``, the kind and dtype of ``beta1``.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity (naming ``beta1`` or ``beta2``); the argument errors of
+            the module docstring.
+        TypeError: ``out`` that is not None or a pair; the argument errors of the module docstring.
     """
+    if out is None:
+        out = (None, None)
+    elif not isinstance(out, (tuple, list)) or len(out) != 2:
+        raise TypeError(f"out: expected None or a pair (R, u) of arrays, got {type(out).__name__}")
     call = Call(device, {"beta1": (beta1, (3,)), "beta2": (beta2, (3,))})
     _checked(call, "beta1", check)
     _checked(call, "beta2", check)
-    rot = call.output((4, 4), name="R")
-    vel = call.output((3,), name="u")
+    rot = call.output((4, 4), out=out[0], name="out[0]")
+    vel = call.output((3,), out=out[1], name="out[1]")
     call.launch(_kern(call).wigner, [call.view("beta1"), call.view("beta2"), rot.view, vel.view], bands=True)
     return rot.result(), vel.result()
 
@@ -231,7 +327,17 @@ def transform(x, L, a=None, *, out=None, device=None):
     """Apply batched 4x4 transforms to four-vectors: x' = L x (+ a).
 
     Args:
-        x: ``(..., 4)``; L: ``(..., 4, 4)``; a: optional translation ``(..., 4)``; batches broadcast.
+        x: four-vectors ``(..., 4)``, float32 or float64.
+        L: transforms ``(..., 4, 4)``.
+        a: optional translations ``(..., 4)`` in x's units; batches broadcast.
+        out: optional buffer of the result's shape and x's dtype.
+        device: as :func:`lorentz_factor`.
+
+    Returns:
+        ``(..., 4)``, the broadcast batch, the kind and dtype of ``x``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     if a is None:
         a = np.zeros(4)
@@ -250,7 +356,16 @@ def poincare(x, L, a, *, out=None, device=None):
     """Poincare transform x' = Lambda x + a (the paper's Lambda^mu_nu T^nu + chi^mu, Eq. 20).
 
     Args:
-        x: four-vectors ``(..., 4)``; L: Lorentz transforms ``(..., 4, 4)``; a: translations ``(..., 4)``.
+        x: four-vectors ``(..., 4)`` in metres.
+        L: Lorentz transforms ``(..., 4, 4)``.
+        a: translations ``(..., 4)`` in metres; batches broadcast.
+        out, device: as :func:`transform`.
+
+    Returns:
+        ``(..., 4)`` in metres, the kind and dtype of ``x``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     return transform(x, L, a, out=out, device=device)
 

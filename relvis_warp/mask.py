@@ -21,6 +21,10 @@ project defines it (docs/equations.md, "Fig. 14 / Fig. 20 mask"):
 With the determinant, the parabolic mask is zero on four lines through the vanishing point (a = 0, b = 0,
 b = +-a: where x or y vanishes), the "geometric lines" along which Fig. 20's correspondences run, and is
 symmetric under a -> -a, b -> -b and a <-> b (for sx = sy); z, zeta and e cancel in the ratio.
+
+Both functions take ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.device``, or None: the arguments'
+device, else :func:`relvis_warp.default_device`) and ``out``, and return the kind of their first array argument
+(``relvis_warp._arrays``).
 """
 
 from __future__ import annotations
@@ -141,9 +145,20 @@ def parabolic_mask(shape, center, *, form: str = "parabolic", scale=None, quanti
         dtype: ``"float32"`` (values in [0, 1]) or ``"uint8"`` (``floor(255 m32 + 1/2)`` of the float32 value
             ``m32``, so 0..255; binary masks are 0 / 255).
         out: optional ``(H, W)`` array of that dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
         ``(H, W)`` float32 or uint8, the kind of ``center`` when it is an array, else NumPy
         (Eq. 47, Fig. 14, Fig. 20; see docs/equations.md).
+
+    Raises:
+        ValueError: ``shape`` not two non-negative integers; an unknown ``form`` or ``quantity``; ``threshold``
+            outside [0, 1]; ``scale`` not > 0 and finite or of the wrong shape; ``z``, ``zeta``, ``e`` or a host
+            ``center`` not finite; ``e`` not ``(4,)`` or ``center`` not ``(2,)``; z, zeta and e giving a zero or
+            non-finite surface at the reference point; ``center`` on another device than ``device``, an ``out`` of
+            the wrong shape or not writable in place.
+        TypeError: ``dtype`` not float32 or uint8; ``threshold``, ``z`` or ``zeta`` not a real number; ``center``,
+            ``scale`` or ``e`` not float numbers; an ``out`` of another dtype.
     """
     h, w = _shape(shape)
     if form not in FORMS:
@@ -202,10 +217,18 @@ def apply_mask(image, mask, *, out=None, device=None):
     * float32 / float64 mask: ``floor(image * m + 1/2)`` (round half up) with m clipped to [0, 1] and NaN as 0.
 
     Args:
-        image: ``(H, W)`` or ``(H, W, C)`` uint8 (any channel count and order); mask: ``(H, W)`` uint8, float32
-            or float64 (e.g. :func:`parabolic_mask`), applied to every channel.
+        image: ``(H, W)`` or ``(H, W, C)`` uint8 (any channel count and order).
+        mask: ``(H, W)`` uint8, float32 or float64 (e.g. :func:`parabolic_mask`), applied to every channel.
+        out: optional uint8 buffer of the image's shape.
+        device: the launch device (see the module docstring).
+
     Returns:
         uint8, the shape of ``image``, the kind of ``image``.
+
+    Raises:
+        TypeError: ``image`` not uint8, ``mask`` not uint8, float32 or float64; an ``out`` of another dtype.
+        ValueError: ``image`` not 2-D or 3-D, ``mask`` not the image's ``(H, W)``; arguments on different devices
+            (or not on ``device``), an ``out`` of the wrong shape or not writable in place.
     """
     ia = read_arg("image", image, allow_int=True)
     if ia.dtype != np.uint8:
@@ -227,12 +250,13 @@ def apply_mask(image, mask, *, out=None, device=None):
         img = _as3d(call.args["image"].dev, c)
         o = _as3d(res.dev, c)
         m = call.args["mask"].dev
+        kern = _k.KERNELS[m.dtype].apply_mask
         if call.device.is_cpu:
             # bands of rows side by side: each band's image, mask and output rows (views, no copies)
-            _run_row_bands(_k.APPLY[m.dtype], h, w * c,
+            _run_row_bands(kern, h, w * c,
                            lambda r0, r1: [_rows(img, r0, r1), _rows(m, r0, r1), _rows(o, r0, r1), w], call.device)
         else:
-            wp.launch(_k.APPLY[m.dtype], dim=(h, w), inputs=[img, m, o, 1], device=call.device)
+            wp.launch(kern, dim=(h, w), inputs=[img, m, o, 1], device=call.device)
     return res.result()
 
 

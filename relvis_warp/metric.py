@@ -26,8 +26,15 @@ Conventions (CONVENTIONS.md, docs/equations.md):
   offered too.
 
 Every point with finite entries is valid; non-finite entries propagate (no checks, no host syncs), so the
-kernels are graph-safe. Every function takes ``device`` ("cpu", "cuda:0", or None: see
-:func:`relvis_warp.default_device`) and returns the caller's kind of array (``relvis_warp._arrays``).
+kernels are graph-safe. Every function takes ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.device``, or
+None: the arguments' device, else :func:`relvis_warp.default_device`); the array functions take ``out`` and return
+the kind of their first array argument (``relvis_warp._arrays``). :func:`compare_printed` returns a host summary.
+
+Argument errors, common to every function (the Raises sections refer to them): ``ValueError`` for points not
+``(..., 4)``, arguments on another device than ``device``, an unknown device, or an ``out`` of the wrong shape or
+not writable in place; ``TypeError`` for values that are not float32 or float64 numbers (integer host arrays are
+converted when exact) or an ``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a
+``TypeError``) for a torch tensor that requires grad while autograd records.
 """
 
 from __future__ import annotations
@@ -43,7 +50,16 @@ from .kernels import metric as _k
 
 
 class Path(NamedTuple):
-    """One commutative path of Table 1: its R^1 axis, its R^2 plane and the equation of its polynomial."""
+    """One commutative path of Table 1: its R^1 axis, its R^2 plane and the equation of its polynomial.
+
+    Args:
+        r1: the R^1 axis, ``"x"``, ``"y"`` or ``"z"``.
+        r2: the R^2 plane, e.g. ``"zx"`` (its first letter is ``r1``).
+        eq: the number of the equation printing its polynomial (38-43).
+
+    Raises:
+        Nothing beyond Python's own errors (a NamedTuple: the fields are not checked).
+    """
 
     r1: str
     r2: str
@@ -51,15 +67,40 @@ class Path(NamedTuple):
 
     @property
     def name(self) -> str:
+        """The short name, e.g. ``"z->zx"``.
+
+        Returns:
+            ``f"{r1}->{r2}"``.
+
+        Raises:
+            Nothing beyond Python's own errors.
+        """
         return f"{self.r1}->{self.r2}"
 
     @property
     def chain(self) -> str:
+        """The whole chain of Table 1, e.g. ``"z -> zx -> xyz -> zeta xyz"``.
+
+        Returns:
+            the chain as text.
+
+        Raises:
+            Nothing beyond Python's own errors.
+        """
         return f"{self.r1} -> {self.r2} -> xyz -> zeta xyz"
 
 
 class Direction(NamedTuple):
-    """A reference direction of Eq. 44-46: the 0-based indices of its two paths, multiplied in that order."""
+    """A reference direction of Eq. 44-46: the 0-based indices of its two paths, multiplied in that order.
+
+    Args:
+        axis: ``"x"``, ``"y"`` or ``"z"``.
+        paths: the indices into :data:`PATHS` of its two paths, multiplied in that order.
+        eq: the number of the equation printing its polynomial (44-46).
+
+    Raises:
+        Nothing beyond Python's own errors (a NamedTuple: the fields are not checked).
+    """
 
     axis: str
     paths: tuple[int, int]
@@ -100,8 +141,15 @@ def path_matrices(points, *, out=None, device=None):
 
     Args:
         points: ``(..., 4)`` as ``[S, X, Y, Z] = [zeta e_zeta, x e_x, y e_y, z e_z]``, float32 or float64.
+        out: optional ``(..., 6, 4, 4)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 6, 4, 4)``, index ``n`` the matrix M_{n+1} of :data:`PATHS` (Eq. 37-43; see docs/equations.md).
+        ``(..., 6, 4, 4)``, index ``n`` the matrix M_{n+1} of :data:`PATHS` (Eq. 37-43; see docs/equations.md), in
+        the points' units, kind and dtype.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = _points_call(points, device)
     res = _stacked(call, _k.N_PATHS, (4, 4), out)
@@ -114,9 +162,15 @@ def characteristic_polynomials(points, *, out=None, device=None):
 
     Args:
         points: ``(..., 4)`` as ``[S, X, Y, Z]``.
+        out: optional ``(..., 6, 5)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
         ``(..., 6, 5)`` coefficients ``[1, c3, c2, c1, c0]``, highest power first, in the order of :data:`PATHS`
-        (Eq. 38-43; see docs/equations.md).
+        (Eq. 38-43; see docs/equations.md), the kind and dtype of ``points``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = _points_call(points, device)
     res = _stacked(call, _k.N_PATHS, (5,), out)
@@ -132,8 +186,15 @@ def direction_matrices(points, *, out=None, device=None):
 
     Args:
         points: ``(..., 4)`` as ``[S, X, Y, Z]``.
+        out: optional ``(..., 3, 4, 4)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3, 4, 4)`` in the order x, y, z of :data:`DIRECTIONS` (Eq. 44-46; see docs/equations.md).
+        ``(..., 3, 4, 4)`` in the order x, y, z of :data:`DIRECTIONS` (Eq. 44-46; see docs/equations.md), the kind
+        and dtype of ``points``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = _points_call(points, device)
     res = _stacked(call, _k.N_DIRECTIONS, (4, 4), out)
@@ -146,9 +207,15 @@ def direction_polynomials(points, *, out=None, device=None):
 
     Args:
         points: ``(..., 4)`` as ``[S, X, Y, Z]``.
+        out: optional ``(..., 3, 5)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3, 5)`` coefficients ``[1, c3, c2, c1, c0]`` for x, y, z. These equal the printed Eq. 44 and
-        Eq. 45; Eq. 46 as printed differs (Eq. 44-46; see docs/equations.md).
+        ``(..., 3, 5)`` coefficients ``[1, c3, c2, c1, c0]`` for x, y, z, the kind and dtype of ``points``. These
+        equal the printed Eq. 44 and Eq. 45; Eq. 46 as printed differs (Eq. 44-46; see docs/equations.md).
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = _points_call(points, device)
     res = _stacked(call, _k.N_DIRECTIONS, (5,), out)
@@ -161,9 +228,15 @@ def metric_product(points, *, out=None, device=None):
 
     Args:
         points: ``(..., 4)`` as ``[S, X, Y, Z]``.
+        out: optional ``(..., 4, 4)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 4, 4)``; every entry is a homogeneous polynomial of degree 6 in S, X, Y, Z
-        (Eq. 47; see docs/equations.md).
+        ``(..., 4, 4)``, the kind and dtype of ``points``; every entry is a homogeneous polynomial of degree 6 in
+        S, X, Y, Z (Eq. 47; see docs/equations.md).
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = _points_call(points, device)
     res = call.output((4, 4), out=out)
@@ -186,8 +259,15 @@ def metric_surface(points, quantity: str = "det", *, out=None, device=None):
             which equals ``-(S X Y Z)^6`` (symmetric under x <-> y and sign changes; it grows with degree 24
             and overflows float32 once |S X Y Z| exceeds about 2.6e6); ``"trace"``: the trace of the product;
             ``"frobenius"``: its Frobenius norm (scaled, so float32 squares do not overflow).
+        out: optional ``(...)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(...)`` (Eq. 47, Fig. 14; see docs/equations.md).
+        ``(...)``, the kind and dtype of ``points`` (Eq. 47, Fig. 14; see docs/equations.md).
+
+    Raises:
+        ValueError: an unknown ``quantity``; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     q = _quantity(quantity)
     call = _points_call(points, device)
@@ -224,9 +304,18 @@ def metric_grid(shape, *, center=(0.0, 0.0), spacing=1.0, z=1.0, zeta=1.0, e=(1.
         center: ``(cx, cy)``; spacing: a number or ``(sx, sy)`` per pixel; z, zeta: the fixed coordinates
             (zeta = c t in metres); e: the e-coefficients ``[e_zeta, e_x, e_y, e_z]`` (``(4,)``, any array kind:
             a device array picks the device).
+        out: optional ``(H, W, 4)`` buffer of the dtype.
         dtype: float32 or float64 (default: the dtype of ``e`` if it is an array, else float64).
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(H, W, 4)`` (Eq. 47, Fig. 14; see docs/equations.md).
+        ``(H, W, 4)``, the kind of ``e`` (NumPy when it is not an array) (Eq. 47, Fig. 14; see docs/equations.md).
+
+    Raises:
+        ValueError: ``shape`` not two non-negative integers, ``center`` or ``spacing`` of the wrong shape, ``e`` not
+            ``(4,)``; the argument errors of the module docstring.
+        TypeError: ``center`` or ``spacing`` not numbers, a ``dtype`` other than float32 or float64; the argument
+            errors of the module docstring.
     """
     call, h, w, c, s = _grid_args(shape, center, spacing, e, device, dtype)
     T = wp_scalar(call.dtype)
@@ -241,8 +330,18 @@ def metric_surface_grid(shape, quantity: str = "det", *, center=(0.0, 0.0), spac
                         e=(1.0, 1.0, 1.0, 1.0), out=None, dtype=None, device=None):
     """The Fig. 14 surface on an (H, W) grid: ``metric_surface(metric_grid(...))`` in one launch, no point buffer.
 
-    Arguments as :func:`metric_grid` and :func:`metric_surface`. Returns ``(H, W)``
-    (Eq. 47, Fig. 14; see docs/equations.md).
+    Args:
+        shape: ``(H, W)``.
+        quantity: ``"det"`` (default), ``"trace"`` or ``"frobenius"``, as in :func:`metric_surface`.
+        center, spacing, z, zeta, e, dtype, device: as in :func:`metric_grid`.
+        out: optional ``(H, W)`` buffer of the dtype.
+
+    Returns:
+        ``(H, W)``, the kind of ``e`` (NumPy when it is not an array) (Eq. 47, Fig. 14; see docs/equations.md).
+
+    Raises:
+        ValueError: an unknown ``quantity``; as :func:`metric_grid`.
+        TypeError: as :func:`metric_grid`.
     """
     q = _quantity(quantity)
     call, h, w, c, s = _grid_args(shape, center, spacing, e, device, dtype)
@@ -263,18 +362,33 @@ def _host_points(points) -> np.ndarray:
     return np.asarray(host, dtype=np.float64).reshape(a.shape)
 
 
-def printed_polynomials(points) -> np.ndarray:
-    """The polynomials of Eq. 38-46 exactly as printed, evaluated in NumPy float64 (no kernel).
+def printed_polynomials(points, *, out=None, device=None):
+    """The polynomials of Eq. 38-46 exactly as printed, evaluated in float64 on the host (NumPy, no kernel).
 
     Transcribed term by term from the paper, with X = x e_x, Y = y e_y, Z = z e_z, S = varsigma e_varsigma.
     Eq. 41 has no lambda^1 term in print, so its c1 is 0.
 
     Args:
-        points: ``(..., 4)`` as ``[S, X, Y, Z]`` (any array kind; read back to the host).
+        points: ``(..., 4)`` as ``[S, X, Y, Z]`` (any array kind; device data is read back to the host).
+        out: optional float64 ``(..., 9, 5)`` buffer.
+        device: where the result lives for host points (see the module docstring).
+
     Returns:
-        NumPy float64 ``(..., 9, 5)``: ``[1, c3, c2, c1, c0]`` for Eq. 38, ..., 46 (:data:`PRINTED_EQS`).
+        float64 ``(..., 9, 5)``: ``[1, c3, c2, c1, c0]`` for Eq. 38, ..., 46 (:data:`PRINTED_EQS`), the kind of
+        ``points`` (NumPy for host data).
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
-    p = _host_points(points)
+    call = _points_call(points, device)
+    res = call.output((len(PRINTED_EQS), 5), dtype=np.float64, out=out)
+    if call.size:
+        res.dev.assign(_printed(_host_points(points)).reshape(res.dev.shape))
+    return res.result()
+
+
+def _printed(p: np.ndarray) -> np.ndarray:
+    """:func:`printed_polynomials` of host float64 points ``(..., 4)``: NumPy ``(..., 9, 5)``."""
     S, X, Y, Z = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     one = np.ones_like(S)
     xyzs = X * Y * Z * S
@@ -320,6 +434,16 @@ class PrintedComparison(NamedTuple):
     |library - printed| / scale, with the scale of the lambda^(4-k) coefficient ``C(4, k) ||M||_F^k + tiny``
     (the bound on that coefficient for the matrix M); ``disagreeing_powers``: the powers of lambda whose
     coefficient exceeds ``rtol`` relative to that scale at some point (empty: the equation agrees).
+
+    Args:
+        eq: the equation number (38-46).
+        what: what the equation is, e.g. ``"path z->zx (M1)"``.
+        max_abs: the largest absolute deviation.
+        max_rel: the largest relative deviation.
+        disagreeing_powers: the powers of lambda that disagree.
+
+    Raises:
+        Nothing beyond Python's own errors (a NamedTuple: the fields are not checked).
     """
 
     eq: int
@@ -330,6 +454,14 @@ class PrintedComparison(NamedTuple):
 
     @property
     def agrees(self) -> bool:
+        """Whether every coefficient agrees within ``rtol``.
+
+        Returns:
+            True when :attr:`disagreeing_powers` is empty.
+
+        Raises:
+            Nothing beyond Python's own errors.
+        """
         return not self.disagreeing_powers
 
 
@@ -345,14 +477,20 @@ def compare_printed(points, *, rtol: float = 1e-9, device=None) -> dict[int, Pri
     Args:
         points: ``(..., 4)`` as ``[S, X, Y, Z]``; read to the host and evaluated in float64.
         rtol: the relative deviation (see :class:`PrintedComparison`) above which a coefficient disagrees.
+        device: where the library's kernels run (see the module docstring).
+
     Returns:
-        ``{eq: PrintedComparison}`` for eq in :data:`PRINTED_EQS` (Eq. 38-46; see docs/equations.md).
+        ``{eq: PrintedComparison}`` for eq in :data:`PRINTED_EQS` (Eq. 38-46; see docs/equations.md): a host
+        summary, whatever the kind of ``points``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     p = _host_points(points)
     lib = np.concatenate([characteristic_polynomials(p, device=device),
                           direction_polynomials(p, device=device)], axis=-2)
     mats = np.concatenate([path_matrices(p, device=device), direction_matrices(p, device=device)], axis=-3)
-    printed = printed_polynomials(p)
+    printed = _printed(p)
     dev = np.abs(lib - printed).reshape(-1, len(PRINTED_EQS), 5)
     rel = (dev / _coef_scale(mats).reshape(-1, len(PRINTED_EQS), 5))
     names = [f"path {q.name} (M{i + 1})" for i, q in enumerate(PATHS)]

@@ -5,6 +5,19 @@ Eq. 27's matrices (printed in ``(x, y, z, zeta)`` order) are permuted to the lib
 The zeta-plane rotations are circular, as printed: they keep the Euclidean norm of R^4, not the
 Minkowski interval. The scalar tau_Gamma is Gamma |beta| = sinh(rapidity), so the temporal angles
 are psi_tau = psi (1 + tau) (likewise theta, phi) and T_1,4 = Gamma T_1,3.
+
+Every function takes ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.device``, or None: the arguments'
+device, else :func:`relvis_warp.default_device`) and ``out``, and returns the kind and float dtype of its first array
+argument (``relvis_warp._arrays``). Functions with ``check`` raise ``ValueError`` for an invalid velocity
+(|beta| >= 1 or not finite, naming the count and the first index) when ``check=True``; ``check=False`` is the
+graph-safe path (no host sync) and writes NaN instead.
+
+Argument errors, common to every function (the Raises sections refer to them): ``ValueError`` for a wrong trailing
+shape, batch shapes that do not broadcast, arguments on different devices (or not on ``device``), an unknown
+device, or an ``out`` of the wrong shape or not writable in place; ``TypeError`` for values that are not float32 or
+float64 numbers (integer host arrays are converted when exact), a device array of another float dtype than the
+first array's, or an ``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a
+``TypeError``) for a torch tensor that requires grad while autograd records.
 """
 
 from __future__ import annotations
@@ -12,11 +25,11 @@ from __future__ import annotations
 import numpy as np
 
 from . import launch_plan
-from . import lorentz as _lz
 from ._arrays import Call, to_numpy, wp_scalar
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _lk
 from .kernels import rotation as _k
+from .lorentz import transform
 
 #: the six rotation planes of Eq. 27, in its order; ``zeta_*`` are the temporal (zeta) planes
 PLANES = tuple(_k.PLANES)
@@ -49,9 +62,16 @@ def plane_rotation(plane: str, angle, *, out=None, device=None):
     Args:
         plane: ``"xy"`` (R_z(psi)), ``"xz"`` (R_y(theta)), ``"yz"`` (R_x(phi)), ``"zeta_z"`` (R_z(psi_tau)),
             ``"zeta_y"`` (R_y(theta_tau)), ``"zeta_x"`` (R_x(phi_tau)); aliases ``"Rz"``, ``"Rz_tau"``, ``"x,y"``...
-        angle: radians, shape ``(...)``.
+        angle: radians, shape ``(...)``, float32 or float64.
+        out: optional ``(..., 4, 4)`` buffer of angle's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 4, 4)`` orthogonal matrices with det +1 on ``[zeta, x, y, z]``.
+        ``(..., 4, 4)`` orthogonal matrices with det +1 on ``[zeta, x, y, z]``, the kind and dtype of ``angle``.
+
+    Raises:
+        ValueError: an unknown plane; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     name = _ALIASES.get(plane, plane)
     if name not in _k.PLANES:
@@ -74,9 +94,16 @@ def rotation4d(psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None)
     zeta-y, zeta-x of Eq. 27. Use :func:`temporal_angles` for the paper's psi_tau = psi (1 + tau).
 
     Args:
-        six angles in radians, each ``(...)``; batches broadcast.
+        psi, theta, phi: the spatial angles in radians, each ``(...)``.
+        psi_t, theta_t, phi_t: the temporal (zeta-plane) angles in radians, each ``(...)``; batches broadcast.
+        out: optional ``(..., 4, 4)`` buffer.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 4, 4)``.
+        ``(..., 4, 4)``, the kind and dtype of the first array argument.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
     call = Call(device, {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
@@ -93,9 +120,17 @@ def rotate4d(x, psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None
     angles the six plane rotations are applied in registers.
 
     Args:
-        x: four-vectors ``(..., 4)``; six angles in radians ``(...)``, broadcasting with ``x``'s batch.
+        x: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]``, float32 or float64.
+        psi, theta, phi, psi_t, theta_t, phi_t: the six angles of :func:`rotation4d` in radians, each ``(...)``,
+            broadcasting with ``x``'s batch.
+        out: optional buffer of the result's shape and x's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 4)`` in ``x``'s kind and dtype.
+        ``(..., 4)`` in ``x``'s units, kind and dtype.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
     call = Call(device, {"x": (x, (4,))} | {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
@@ -108,23 +143,32 @@ def rotate4d(x, psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None
                                        nthreads)
             return res.result()
         R = rotation4d(*(call.args[n].dev for n in _ANG), device=call.device)
-        return _lz.transform(x, R.reshape((4, 4)) if R.ndim == 2 else R, out=out, device=call.device)
+        return transform(x, R.reshape((4, 4)) if R.ndim == 2 else R, out=out, device=call.device)
     res = call.output((4,), out=out)
     call.launch_rows(_kern(call).rotate4d, [call.view("x")] + [call.view(n) for n in _ANG] + [res.view])
     return res.result()
 
 
-def temporal_angles(psi, theta, phi, beta, *, check: bool = True, device=None):
+def temporal_angles(psi, theta, phi, beta, *, check: bool = True, out=None, device=None):
     """The time-dependent angles psi_tau = psi (1 + tau_Gamma), likewise theta, phi (Fig. 8, Eq. 28).
 
     Args:
-        psi, theta, phi: radians ``(...)``; beta: velocities ``(..., 3)``.
+        psi, theta, phi: radians ``(...)``.
+        beta: velocities v/c ``(..., 3)``; batches broadcast.
+        check: raise for an invalid velocity; False: NaN angles instead (see the module docstring).
+        out: optional ``(..., 3)`` buffer.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 3)`` as ``[psi_tau, theta_tau, phi_tau]``.
+        ``(..., 3)`` as ``[psi_tau, theta_tau, phi_tau]`` in radians, the kind and dtype of the first array argument.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
-    res = call.output((3,))
+    res = call.output((3,), out=out)
     call.launch(_kern(call).temporal_angles, [call.view(n) for n in _PTP] + [call.view("beta"), res.view], bands=True)
     return res.result()
 
@@ -134,6 +178,20 @@ def rotation4d_factored(psi, theta, phi, beta, *, check: bool = True, out=None, 
 
     It equals Eq. 28 (with :func:`temporal_angles`) only where the factors commute; tests measure the
     deviation instead of asserting equality.
+
+    Args:
+        psi, theta, phi: radians ``(...)``.
+        beta: velocities v/c ``(..., 3)``; batches broadcast.
+        check: raise for an invalid velocity; False: NaN matrices instead.
+        out: optional ``(..., 4, 4)`` buffer.
+        device: the launch device (see the module docstring).
+
+    Returns:
+        ``(..., 4, 4)``, the kind and dtype of the first array argument.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
@@ -147,6 +205,20 @@ def rotation4d_small_angle(psi, theta, phi, beta, *, check: bool = True, out=Non
     """Eq. 30-32: Eq. 28 with each temporal rotation R(a + a tau) replaced by R(a) + a tau dR/da.
 
     The error bound per point is :func:`small_angle_error_bound` (spectral norm).
+
+    Args:
+        psi, theta, phi: radians ``(...)``.
+        beta: velocities v/c ``(..., 3)``; batches broadcast.
+        check: raise for an invalid velocity; False: NaN matrices instead.
+        out: optional ``(..., 4, 4)`` buffer.
+        device: the launch device (see the module docstring).
+
+    Returns:
+        ``(..., 4, 4)``, the kind and dtype of the first array argument.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
@@ -156,14 +228,29 @@ def rotation4d_small_angle(psi, theta, phi, beta, *, check: bool = True, out=Non
     return res.result()
 
 
-def small_angle_error_bound(psi, theta, phi, beta) -> np.ndarray:
-    """Spectral-norm bound of ``rotation4d_small_angle - rotation4d(temporal_angles)`` (host, float64).
+def small_angle_error_bound(psi, theta, phi, beta, *, out=None, device=None):
+    """Spectral-norm bound of ``rotation4d_small_angle - rotation4d(temporal_angles)``, evaluated in float64.
 
     Each first-order factor R(a)(I + d J) (d = a tau) differs from R(a + d) by
     e(d) = |(cos d - 1) I + (sin d - d) J| = sqrt((1 - cos d)^2 + (d - sin d)^2) <= d^2/2 sqrt(1 + d^2/9),
     and has norm sqrt(1 + d^2); the product of three such factors errs by at most
-    sum_i e(d_i) prod_{j != i} sqrt(1 + d_j^2).
+    sum_i e(d_i) prod_{j != i} sqrt(1 + d_j^2). The formula runs in NumPy on the host (device arguments are read
+    back: a sync), on the arguments' own values widened to float64; no velocity check (|beta| >= 1 gives NaN).
+
+    Args:
+        psi, theta, phi: radians ``(...)``.
+        beta: velocities v/c ``(..., 3)``; batches broadcast.
+        out: optional float64 buffer ``(...)``.
+        device: where the result lives for host arguments (see the module docstring).
+
+    Returns:
+        float64 ``(...)`` (dimensionless), the kind of the first array argument.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
+    call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
+    res = call.output((), dtype=np.float64, out=out)
     beta = to_numpy(beta).astype(np.float64)
     bm = np.linalg.norm(beta, axis=-1)
     tau = bm / np.sqrt((1 - bm) * (1 + bm))
@@ -171,17 +258,28 @@ def small_angle_error_bound(psi, theta, phi, beta) -> np.ndarray:
     d = np.abs(ang * tau[..., None])
     e = np.sqrt((1 - np.cos(d)) ** 2 + (d - np.sin(d)) ** 2)
     n = np.sqrt(1 + d**2)
-    return e[..., 0] * n[..., 1] * n[..., 2] + e[..., 1] * n[..., 0] * n[..., 2] + e[..., 2] * n[..., 0] * n[..., 1]
+    bound = e[..., 0] * n[..., 1] * n[..., 2] + e[..., 1] * n[..., 0] * n[..., 2] + e[..., 2] * n[..., 0] * n[..., 1]
+    if call.size:
+        res.dev.assign(np.ascontiguousarray(np.broadcast_to(bound, call.batch)).reshape(res.dev.shape))
+    return res.result()
 
 
 def temporal_factor(beta, *, inverse: bool = False, check: bool = True, out=None, device=None):
     """The temporal factor of Eq. 22 between R^3 and R^4: T_1,4 / T_1,3 = sqrt(1 + tau^2) (= Gamma).
 
     Args:
-        beta: velocities ``(..., 3)``.
+        beta: velocities v/c ``(..., 3)``.
         inverse: the reverse factor (R^4 -> R^3), 1 / sqrt(1 + tau^2).
+        check: raise for an invalid velocity; False: NaN instead.
+        out: optional ``(...)`` buffer of beta's dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(...)``.
+        ``(...)`` (dimensionless), the kind and dtype of ``beta``.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"beta": (beta, (3,))})
     _check(call, "beta", check)
@@ -196,10 +294,20 @@ def translation4d(T, beta, *, matrix: bool = False, check: bool = True, out=None
     Its Euclidean norm is T_1,4 = sqrt(T_1,3^2 (1 + tau^2)) = Gamma T_1,3 (Eq. 22).
 
     Args:
-        T: spatial translations ``(..., 3)`` in metres; beta: velocities ``(..., 3)``.
+        T: spatial translations ``(..., 3)`` in metres.
+        beta: velocities v/c ``(..., 3)``; batches broadcast.
         matrix: also return Eq. 19's ``(..., 3, 3)`` matrix ``[[1, 0, T_zeta], [0, -1, T_1,3], [0, 0, 1]]``.
+        check: raise for an invalid velocity; False: NaN T_zeta instead.
+        out: optional ``(..., 4)`` buffer for the translation (the matrices are always allocated).
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 4)`` (and the matrices when ``matrix=True``).
+        ``(..., 4)`` as ``[T_zeta, T_x, T_y, T_z]`` in metres, the kind and dtype of ``T`` (and the matrices when
+        ``matrix=True``: ``(translations, matrices)``).
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"T": (T, (3,)), "beta": (beta, (3,))})
     _check(call, "beta", check)
@@ -218,6 +326,22 @@ def dof_four_vector(psi, theta, phi, T, beta, *, check: bool = True, out=None, d
     ``[[R, t], [0, 1]]`` with the 6 rotations R = R_1,3^2 R_zeta (Eq. 29, as Eq. 33 writes it) and the
     4 translations t = :func:`translation4d` (T, beta), whose norm is T_1,3 sqrt(1 + tau^2) (Eq. 22;
     Eq. 33 prints the factor as (1 + tau^2), the square of that relation: see docs/equations.md).
+
+    Args:
+        psi, theta, phi: radians ``(...)``.
+        T: spatial translations ``(..., 3)`` in metres.
+        beta: velocities v/c ``(..., 3)``; batches broadcast.
+        check: raise for an invalid velocity; False: NaN transforms instead.
+        out: optional ``(..., 5, 5)`` buffer.
+        device: the launch device (see the module docstring).
+
+    Returns:
+        ``(..., 5, 5)`` acting on ``[zeta, x, y, z, 1]`` (translation column in metres), the kind and dtype of the
+        first array argument.
+
+    Raises:
+        ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     call = _angle_call(device, psi, theta, phi, {"T": (T, (3,)), "beta": (beta, (3,))})
     _check(call, "beta", check)

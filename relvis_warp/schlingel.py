@@ -23,8 +23,16 @@ The inverse forms of Fig. 4 (``form=``) act on the coordinates before the projec
 * ``"positive"`` (Fig. 4a): every coordinate as its magnitude (|x|, |y|, |z|, |zeta|), the positive course.
 * ``"temporal_positive"`` (Fig. 4c): |zeta|, spatial coordinates signed.
 
-Every array function takes ``device`` ("cpu", "cuda:0", or None: see :func:`relvis_warp.default_device`)
-and ``out``. The kernels never raise on values (NaN passes through), so they are graph-safe.
+Every array function takes ``device`` ("cpu", "cuda:0", a ``wp.Device`` or ``torch.device``, or None: the
+arguments' device, else :func:`relvis_warp.default_device`) and ``out``, and returns the kind and float dtype of
+``points`` (``relvis_warp._arrays``). The kernels never raise on values (NaN passes through), so they are
+graph-safe.
+
+Argument errors, common to the array functions (the Raises sections refer to them): ``ValueError`` for points not
+``(..., 4)``, arguments on another device than ``device``, an unknown device, or an ``out`` of the wrong shape or
+not writable in place; ``TypeError`` for values that are not float32 or float64 numbers (integer host arrays are
+converted when exact) or an ``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a
+``TypeError``) for a torch tensor that requires grad while autograd records.
 """
 
 from __future__ import annotations
@@ -75,7 +83,17 @@ def _plane_entry(plane) -> tuple[tuple[int, int], bool]:
 
 
 def is_temporal(plane) -> bool:
-    """Whether Schlingel plane ``plane`` ("E1".."E6") contains the zeta axis: True for E1, E2, E6 (Eq. 11-16)."""
+    """Whether Schlingel plane ``plane`` contains the zeta axis (Eq. 11-16).
+
+    Args:
+        plane: ``"E1"`` .. ``"E6"``.
+
+    Returns:
+        True for E1, E2 and E6, False for E3, E4 and E5.
+
+    Raises:
+        ValueError: ``plane`` is not one of ``"E1"`` .. ``"E6"``.
+    """
     return _plane_entry(plane)[1]
 
 
@@ -84,6 +102,12 @@ def plane_labels(*, tex: bool = False) -> dict[str, tuple[str, str]]:
 
     Args:
         tex: matplotlib mathtext names (``r"$x^{*}$"``, ``r"$\\zeta$"``) instead of plain ones.
+
+    Returns:
+        a new dict, plane name -> (first axis name, second axis name), E1..E6 in order.
+
+    Raises:
+        Nothing beyond Python's own errors (``tex`` is only tested for truth).
     """
     names = AXES_TEX if tex else AXES
     return {p: (names[a], names[b]) for p, ((a, b), _) in PLANES.items()}
@@ -97,9 +121,15 @@ def schlingel_project(points, form: str = "unrestricted", *, out=None, device=No
         form: inverse form of Fig. 4: ``"unrestricted"`` (4b, signed), ``"positive"`` (4a, all magnitudes)
             or ``"temporal_positive"`` (4c, |zeta|, spatial signed).
         out: optional ``(..., 6, 2)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
         ``(..., 6, 2)`` plane coordinates in metres, the kind and dtype of ``points``: row r is plane
         E_{r+1}, its columns the coordinates in :data:`PLANES` order, e.g. E1 -> (x, zeta), E4 -> (y, z).
+
+    Raises:
+        ValueError: an unknown ``form``; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     code = _form_code(form)
     call = Call(device, {"points": (points, (4,))})
@@ -115,10 +145,16 @@ def schlingel_plane(points, plane: str, form: str = "unrestricted", *, out=None,
         points: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]`` in metres.
         plane: ``"E1"`` .. ``"E6"``.
         form: inverse form of Fig. 4, as in :func:`schlingel_project`.
-        out: optional ``(..., 2)`` buffer.
+        out: optional ``(..., 2)`` buffer of the points' dtype.
+        device: the launch device (see the module docstring).
+
     Returns:
-        ``(..., 2)`` coordinates in metres in :data:`PLANES` order (E1 -> (x, zeta)); equal to
-        ``schlingel_project(points, form)[..., r, :]`` for plane E_{r+1}.
+        ``(..., 2)`` coordinates in metres in :data:`PLANES` order (E1 -> (x, zeta)), the kind and dtype of
+        ``points``; equal to ``schlingel_project(points, form)[..., r, :]`` for plane E_{r+1}.
+
+    Raises:
+        ValueError: an unknown ``plane`` or ``form``; the argument errors of the module docstring.
+        TypeError: the argument errors of the module docstring.
     """
     (a, b), _ = _plane_entry(plane)
     code = _form_code(form)
@@ -139,8 +175,15 @@ def schlingel_membership(points, *, atol: float = 0.0, out=None, device=None):
     Args:
         points: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]`` in metres.
         atol: tolerance in metres, finite and >= 0.
+        out: optional uint8 ``(...)`` buffer.
+        device: the launch device (see the module docstring).
+
     Returns:
-        uint8 ``(...)`` bitmask.
+        uint8 ``(...)`` bitmask, the kind of ``points``.
+
+    Raises:
+        TypeError: ``atol`` is not a real number; the argument errors of the module docstring.
+        ValueError: ``atol`` is negative or not finite; the argument errors of the module docstring.
     """
     try:
         atol = float(atol)
@@ -166,8 +209,14 @@ def schlingel_dominant(points, *, out=None, device=None):
 
     Args:
         points: four-vectors ``(..., 4)`` as ``[zeta, x, y, z]``.
+        out: optional int32 ``(...)`` buffer.
+        device: the launch device (see the module docstring).
+
     Returns:
-        int32 ``(...)``: 0..5 for E1..E6, or -1.
+        int32 ``(...)``: 0..5 for E1..E6, or -1, the kind of ``points``.
+
+    Raises:
+        ValueError, TypeError: the argument errors of the module docstring.
     """
     call = Call(device, {"points": (points, (4,))})
     res = call.output((), dtype=np.int32, out=out)
@@ -184,8 +233,13 @@ def dof_counts(N) -> tuple[int, int]:
 
     Args:
         N: the dimension, a non-negative integer (Python or NumPy int; bool is refused).
+
     Returns:
-        ``(N_R, N_T)`` as Python ints.
+        ``(N_R, N_T)`` as Python ints (a host summary, not an array).
+
+    Raises:
+        TypeError: ``N`` is not an integer (or is a bool).
+        ValueError: ``N`` is negative.
     """
     if isinstance(N, (bool, np.bool_)):
         raise TypeError("N: expected a non-negative integer, got bool")

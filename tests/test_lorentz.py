@@ -722,3 +722,43 @@ def test_element_kernels_bands_bit_identical(cpu_threads, band_min, dtype, rng, 
     for name, fn in calls.items():
         np.testing.assert_array_equal(fn(), one_thread(fn), err_msg=name)
     np.testing.assert_allclose(calls["matrix"](), ref_boost_matrix(b1), atol=gamma_tol(dtype, b1), rtol=0)
+
+
+def test_wigner_rotation_out(device, rng):
+    """wigner_rotation writes into a pair of buffers (either may be None)."""
+    b1 = random_beta(rng, 30, 0.9)
+    b2 = random_beta(rng, 30, 0.9)
+    R, u = rv.wigner_rotation(b1, b2, device=device)
+    oR, ou = poison((30, 4, 4), np.float64), poison((30, 3), np.float64)
+    gR, gu = rv.wigner_rotation(b1, b2, out=(oR, ou), device=device)
+    assert gR is oR and gu is ou
+    np.testing.assert_array_equal(oR, R)
+    np.testing.assert_array_equal(ou, u)
+    oR = poison((30, 4, 4), np.float64)
+    gR, gu = rv.wigner_rotation(b1, b2, out=[oR, None], device=device)
+    assert gR is oR and gu is not ou
+    np.testing.assert_array_equal(gu, u)
+    with pytest.raises(TypeError, match="out: expected None or a pair"):
+        rv.wigner_rotation(b1, b2, out=oR, device=device)
+    with pytest.raises(ValueError, match=r"out\[1\]: expected shape"):
+        rv.wigner_rotation(b1, b2, out=(None, np.zeros((30, 4))), device=device)
+
+
+def test_strided_threads():
+    """The grid of the grid-stride plan: never more threads than vectors; the CPU's fixed count."""
+    cpu = wp.get_device("cpu")
+    assert launch_plan.strided_threads(cpu, 10, 4) == 10
+    assert launch_plan.strided_threads(cpu, 10**6, 4) == launch_plan.STRIDED_THREADS_CPU
+
+
+def test_kernel_tables():
+    """Every 4D-model kernel module publishes one KernelTable, its float dtypes built at import."""
+    from relvis_warp.kernels import camera, common, lorentz, mask, metric, rotation, schlingel
+    from relvis_warp.kernels.registry import KernelTable
+
+    for mod in (camera, common, lorentz, metric, rotation, schlingel):
+        assert isinstance(mod.KERNELS, KernelTable)
+        assert mod.KERNELS.built() == common.FLOATS
+    assert mask.KERNELS.built() == mask.MASK_TYPES
+    assert mask.KERNELS[wp.uint8].apply_mask is not mask.KERNELS[wp.float32].apply_mask
+    assert set(mask.KERNELS[wp.float64].mask) == {wp.float32, wp.uint8}

@@ -413,3 +413,20 @@ def test_bands_any_thread_count(rng, cpu_threads):
     got, want = run(), one_thread(run)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+def test_printed_polynomials_kinds(device, rng):
+    """printed_polynomials: float64 in the kind of ``points`` (a wp.array on its device), and out=."""
+    p = points(rng, (7,), np.float32)
+    ref = m.printed_polynomials(p)
+    assert isinstance(ref, np.ndarray) and ref.dtype == np.float64 and ref.shape == (7, 9, 5)
+    wp_p = wp.array(p, dtype=wp.vec4f, device=device)
+    got = m.printed_polynomials(wp_p)  # vector-typed in, matrix-typed (9, 5) float64 out
+    assert isinstance(got, wp.array) and str(got.device) == str(wp.get_device(device))
+    assert got.shape == (7,) and got.dtype._wp_scalar_type_ == wp.float64
+    np.testing.assert_array_equal(got.numpy().reshape(7, 9, 5), ref)
+    buf = poison((7, 9, 5), np.float64)
+    assert m.printed_polynomials(p, out=buf, device=device) is buf
+    np.testing.assert_array_equal(buf, ref)
+    with pytest.raises(TypeError, match="out"):
+        m.printed_polynomials(p, out=np.zeros((7, 9, 5), np.float32), device=device)

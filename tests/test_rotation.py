@@ -292,3 +292,30 @@ def test_rotation_element_kernels_bands_bit_identical(cpu_threads, band_min, dty
     k = min(500, n)
     np.testing.assert_allclose(calls["rotation4d"]().reshape(-1, 4, 4)[:k],
                                ref_rotation4d(*(a.reshape(-1)[:k] for a in ang)), atol=tol(dtype)[1] * 50, rtol=0)
+
+
+def test_temporal_angles_out_and_error_bound_kinds(device, rng):
+    """temporal_angles takes out=; small_angle_error_bound returns float64 in the first array argument's kind."""
+    n = 20
+    beta = random_beta(rng, n, 0.8).astype(np.float32)
+    angles = [rng.uniform(-0.1, 0.1, n).astype(np.float32) for _ in range(3)]
+    out = poison((n, 3), np.float32)
+    assert rv.temporal_angles(*angles, beta, out=out, device=device) is out
+    np.testing.assert_array_equal(out, rv.temporal_angles(*angles, beta, device=device))
+
+    ref = rv.small_angle_error_bound(*angles, beta)
+    assert isinstance(ref, np.ndarray) and ref.dtype == np.float64 and ref.shape == (n,)
+    wa = [wp.array(a, device=device) for a in angles]
+    wb = wp.array(beta, dtype=wp.vec3f, device=device)
+    got = rv.small_angle_error_bound(*wa, wb)
+    assert isinstance(got, wp.array) and got.dtype == wp.float64 and str(got.device) == str(wp.get_device(device))
+    np.testing.assert_array_equal(got.numpy(), ref)
+    buf = poison((n,), np.float64)
+    assert rv.small_angle_error_bound(*angles, beta, out=buf, device=device) is buf
+    np.testing.assert_array_equal(buf, ref)
+    # broadcasting: one angle set for many velocities, and a 0-d result for scalars
+    assert rv.small_angle_error_bound(0.1, 0.2, 0.3, beta).shape == (n,)
+    one = rv.small_angle_error_bound(0.1, 0.2, 0.3, np.array([0.5, 0.0, 0.0]))
+    assert one.shape == () and one == rv.small_angle_error_bound([0.1], [0.2], [0.3], [[0.5, 0.0, 0.0]])[0]
+    with pytest.raises(ValueError, match="beta"):
+        rv.small_angle_error_bound(*angles, np.zeros((n, 4)))
