@@ -9,10 +9,12 @@ One registration style, in every module:
   or ``()`` for a module without one. Keys listed at import are compiled-for up front (every dtype overload);
   keys that carry a runtime size (a tile's replica count, a block's shared-memory plan) are built on first lookup
   and kept;
-* module-level names are constants (``UPPER_CASE``) and ``@wp.func`` helpers that other kernel modules share; no
-  ``@wp.kernel`` lives at module level, and nothing outside a module touches its ``_private`` names.
+* module-level names are constants (``UPPER_CASE``) and ``@wp.func`` helpers that do not depend on the key (shared
+  with other kernel modules, or by every key of the module's own table: Warp refuses one signature defined twice in
+  one module); no ``@wp.kernel`` lives at module level, and nothing outside a module touches its ``_private`` names.
 
 The public layer reaches a kernel only as ``KERNELS[key].name``. Helpers used by more than one module live once:
-:mod:`.common` (flat batch indexing, NaN-filled matrices), :mod:`.swar` (byte lanes in a uint64),
+:mod:`.common` (``FLOATS``, flat batch indexing ``flat_index``, the check kernels' ``count_invalid``,
+NaN-filled matrices ``KERNELS[T].nan_m33`` / ``nan_m44``), :mod:`.swar` (byte lanes in a uint64),
 :mod:`.superimpose` (the Eq. 48 window bookkeeping), :mod:`.sensor_map` (the strict-green test, map histograms).
 """
