@@ -1,10 +1,12 @@
-"""relvis_warp.bench (``relvis bench``): the quick CPU run, its JSON rows, the table, byte counts, bad options."""
+"""relvis_warp.bench (``relvis bench``): the quick CPU run, its JSON rows, the table, byte counts, bad options; the
+machine facts with and without their optional libraries; the baselines against relvis; the package's imports."""
 
 import argparse
 import datetime
 import io
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -14,14 +16,12 @@ import warp as wp
 
 from relvis_warp import bench, cpu_threads
 
-FAST = bench._fast_usable(bench._fast_module())
-
 #: what a quick CPU run must contain: (kernel, impl)
 EXPECTED = {("ceiling: d2d copy", "wp.copy"), ("ceiling: host memory", "np.copyto x1"), ("boost", "relvis"),
             ("rotate4d", "relvis"), ("superimpose step", "relvis"), ("histogram", "relvis"),
             ("sensor maps x3", "relvis"), ("sensor maps x12", "relvis"), ("fused pass", "relvis"),
-            ("fused pass host overhead", "plain launches"), ("fused pass host overhead", "graph replay"),
-            ("stream step host overhead", "plain launches")}
+            ("fast", "relvis"), ("fused pass host overhead", "plain launches"),
+            ("fused pass host overhead", "graph replay"), ("stream step host overhead", "plain launches")}
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,6 @@ def test_quick_run_rows(quick):
     assert err == ""
     have = {(r["kernel"], r["impl"]) for r in rows}
     assert EXPECTED <= have, EXPECTED - have
-    assert (("fast", "relvis") in have) == FAST
     for r in rows:
         assert set(bench.COLUMNS) <= set(r), set(bench.COLUMNS) - set(r)
         assert r["device"] == "cpu" and r["driver"] is None
@@ -117,7 +116,7 @@ def test_table_prints(quick):
     lines = text.splitlines()
     assert lines[0].startswith("relvis bench: cpu (")
     assert lines[1] == bench.table_header()
-    body = [ln for ln in lines[2:-1] if "  skipped: " not in ln]  # FAST says so when it cannot run
+    body = lines[2:-1]
     assert len(body) == len(rows)
     # parsed, not sliced: a value wider than its column (a ratio of 10.00x, say) shifts the fields after it, so
     # the fields are read by splitting at runs of two or more spaces, in the header's order
@@ -193,3 +192,313 @@ def test_module_entry_point():
     p = subprocess.run([sys.executable, "-m", "relvis_warp.bench", "--kernels", "histgram"], capture_output=True,
                        text=True, timeout=300)
     assert p.returncode == 2 and p.stderr.startswith("relvis: error: --kernels: unknown kernel 'histgram'")
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the machine's facts, with and without each optional library
+
+from relvis_warp.bench import harness, machine, report, specs  # noqa: E402
+
+
+@pytest.fixture
+def no_cpuinfo_cache():
+    machine._cpu_info.cache_clear()
+    yield
+    machine._cpu_info.cache_clear()
+
+
+def _module(name, **attrs):
+    import types
+
+    mod = types.ModuleType(name)
+    mod.__dict__.update(attrs)
+    return mod
+
+
+def test_cpu_from_py_cpuinfo(monkeypatch, no_cpuinfo_cache):
+    fake = _module("cpuinfo", get_cpu_info=lambda: {"brand_raw": "Test CPU 9000", "flags": ["sse2", "avx2", "fma"]})
+    monkeypatch.setitem(sys.modules, "cpuinfo", fake)
+    assert machine.cpu_model() == "Test CPU 9000"
+    assert machine.cpu_flags() == ("avx2", "fma", "sse2")
+    assert machine.cpu_summary() == f"Test CPU 9000, AVX2, {machine.cpu_count()} cores"
+
+
+def test_cpu_without_py_cpuinfo(monkeypatch, no_cpuinfo_cache):
+    monkeypatch.setitem(sys.modules, "cpuinfo", None)  # import cpuinfo raises ImportError
+    assert machine._cpu_info() is None
+    model = machine._proc_cpuinfo("model name")
+    import platform
+
+    assert machine.cpu_model() == (model or platform.processor() or platform.machine() or None)
+    flags = machine._proc_cpuinfo("flags")
+    assert machine.cpu_flags() == (tuple(sorted(flags.split())) if flags else None)
+    # a library that fails on this CPU counts as missing
+    monkeypatch.setitem(sys.modules, "cpuinfo", _module("cpuinfo", get_cpu_info=lambda: 1 / 0))
+    machine._cpu_info.cache_clear()
+    assert machine._cpu_info() is None and machine.cpu_model() == (model or platform.processor()
+                                                                   or platform.machine() or None)
+
+
+def test_nvidia_driver_from_nvml(monkeypatch):
+    calls = []
+    fake = _module("pynvml", nvmlInit=lambda: calls.append("init"), nvmlShutdown=lambda: calls.append("shutdown"),
+                   nvmlSystemGetDriverVersion=lambda: b"570.124.06")
+    monkeypatch.setitem(sys.modules, "pynvml", fake)
+    monkeypatch.setattr(machine, "_read", lambda path: pytest.fail("NVML answered: /proc is not read"))
+    assert machine.nvidia_driver() == "570.124.06"
+    assert calls == ["init", "shutdown"]
+
+
+PROC_VERSION = ("NVRM version: NVIDIA UNIX x86_64 Kernel Module  550.54.15  Tue Mar  5 22:23:56 UTC 2024\n"
+                "GCC version:  gcc version 12.3.0\n")
+
+
+def test_nvidia_driver_without_nvml(monkeypatch):
+    def no_nvml():
+        raise RuntimeError("NVML Shared Library Not Found")
+
+    monkeypatch.setattr(machine, "_read", lambda path: PROC_VERSION)
+    monkeypatch.setitem(sys.modules, "pynvml", None)  # not installed
+    assert machine.nvidia_driver() == "550.54.15"
+    monkeypatch.setitem(sys.modules, "pynvml", _module("pynvml", nvmlInit=no_nvml))  # installed, no driver library
+    assert machine.nvidia_driver() == "550.54.15"
+
+    def missing(path):
+        raise FileNotFoundError(path)
+
+    monkeypatch.setattr(machine, "_read", missing)
+    assert machine.nvidia_driver() is None
+
+
+def test_blas_threads_both_ways(monkeypatch):
+    fake = _module("threadpoolctl", threadpool_info=lambda: [{"user_api": "openmp", "num_threads": 3},
+                                                             {"user_api": "blas", "num_threads": 7}])
+    monkeypatch.setitem(sys.modules, "threadpoolctl", fake)
+    assert machine.blas_threads() == 7
+    monkeypatch.setitem(sys.modules, "threadpoolctl", _module("threadpoolctl", threadpool_info=lambda: []))
+    assert machine.blas_threads() is None
+    monkeypatch.setitem(sys.modules, "threadpoolctl", None)  # the bundled OpenBLAS, asked directly
+    n = machine.blas_threads()
+    assert n is None or (isinstance(n, int) and n >= 1)
+    monkeypatch.undo()
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return
+    real = [p["num_threads"] for p in threadpool_info() if p.get("user_api") == "blas"]
+    if real and n is not None and "openblas" in str(threadpool_info()):
+        assert n == real[0]  # both ways tell the same
+
+
+def test_cuda_l2_from_torch_then_driver(monkeypatch):
+    props = _module("props", L2_cache_size=50 << 20)
+    torch = _module("torch", cuda=_module("torch.cuda", get_device_properties=lambda i: props))
+    assert machine.cuda_l2_bytes(0, torch) == 50 << 20
+
+    def broken(i):
+        raise RuntimeError("no such device")
+
+    torch = _module("torch", cuda=_module("torch.cuda", get_device_properties=broken))
+    got = machine.cuda_l2_bytes(0, torch)  # falls back to the driver: None where there is none
+    assert got == machine.cuda_l2_bytes(0)
+    if not wp.is_cuda_available():
+        assert got is None
+
+
+def test_commit_with_and_without_git(monkeypatch):
+    head, dirty = machine.commit()
+    assert head is None or (len(head) == 40 and dirty in (True, False, None))
+
+    def no_git(*a, **kw):
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(machine.subprocess, "run", no_git)
+    assert machine.commit() == (None, None)
+
+
+def test_facts_and_conditions():
+    f = machine.facts(wp.get_device("cpu"), None, None)
+    assert set(f) <= set(report.COLUMNS)
+    assert f["driver"] is None and f["nvidia_driver"] is None and f["warp"] == wp.config.version
+    assert f["cpu_count"] == machine.cpu_count() >= 1
+    line = machine.conditions()
+    assert line.startswith(f"cores {os.cpu_count()}, parallelism now ") and "BLAS threads" in line
+    with pytest.raises(ValueError, match="jobs"):
+        machine.parallelism(0)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the harness and the report
+
+
+def test_rounds_round_robin():
+    order = []
+    contenders = {"a": lambda: order.append("a"), "b": lambda: order.append("b")}
+    checked = []
+    med = harness.rounds(contenders, 3, check=lambda: checked.append(list(order)))
+    assert checked == [["a", "b"]]  # after one warm-up call each, before timing
+    assert order == ["a", "b"] * 4  # warm-up, then 3 rounds, each contender once per round
+    assert set(med) == {"a", "b"} and all(v >= 0 for v in med.values())
+    with pytest.raises(ValueError, match="round"):
+        harness.rounds(contenders, 0)
+
+
+def test_stats_and_rows():
+    st = harness.stats([3.0, 1.0, 2.0, 4.0])
+    assert st == {"seconds": 2.5, "spread": 1.5, "seconds_min": 1.0, "seconds_max": 4.0, "repeats": 4}
+    with pytest.raises(ValueError):
+        harness.stats([])
+    ctx = harness.Context(device=wp.get_device("cpu"), quick=True, repeats=1, warmup=1, graphs=False,
+                          baselines=False, cache=None, facts={"card": "x"}, emit=lambda r: None, ceiling="c",
+                          ceiling_gbps=2.0)
+    r = harness.row(ctx, kernel="k", seconds=0.5, bytes=10**9, baseline_seconds=1.0)
+    assert list(r) == list(report.COLUMNS) and r["card"] == "x"
+    assert r["gbps"] == 2.0 and r["pct_of_ceiling"] == 100.0 and r["ratio"] == 2.0 and r["baseline_gbps"] == 1.0
+    assert ctx.ring_len(1 << 20) == 4 and ctx.ring_len(1 << 30) == 1  # quick: at most 4
+
+
+def test_rounds_table_and_json_lines(tmp_path):
+    rows = [dict(size="s", impl="cv2", threads=1, ms=2.0), dict(size="s", impl="relvis", threads=2, ms=1.0),
+            dict(size="t", impl="relvis", threads=2, ms=1.0)]
+    lines = report.rounds_table(rows, ("size",), lambda r: r["impl"] == "cv2").splitlines()
+    assert lines[0].split() == ["size", "impl", "thr", "median", "ms", "ratio"]
+    assert lines[1].endswith("1.00x") and lines[2].endswith("0.50x") and lines[3].endswith("-")
+    path = tmp_path / "rows.jsonl"
+    with report.JsonLines(path) as sink:
+        sink.write({"a": 1})
+        assert path.read_text() == '{"a": 1}\n'  # flushed as written
+    with pytest.raises(OSError):
+        report.JsonLines(tmp_path / "no" / "dir.jsonl")
+    assert report.vector_label(1 << 16) == "64K" and report.vector_label(1000) == "1000"
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the references and baselines do the work they stand for
+
+
+def test_reference_matrices():
+    import relvis_warp as rv
+
+    np.testing.assert_allclose(specs.numpy_boost_matrix(specs.BETA), np.asarray(rv.boost_matrix(specs.BETA)),
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(specs.reference_matrix("rotate4d"), np.asarray(rv.rotation4d(*specs.ANGLES)),
+                               rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="kernel"):
+        specs.reference_matrix("boots")
+    with pytest.raises(ValueError, match="3 components"):
+        specs.numpy_boost_matrix([0.1, 0.2])
+
+
+def _scene(n=6, shape=(24, 32, 3)):
+    rng = np.random.default_rng(1)
+    base = rng.integers(0, 256, size=shape, dtype=np.uint8)
+    return [np.ascontiguousarray(np.roll(base, 3 * i, axis=1) // 2 + rng.integers(0, 64, size=shape, dtype=np.uint8))
+            for i in range(n)]
+
+
+def test_cv2_window_is_the_superimposer():
+    import cv2
+
+    import relvis_warp as rv
+
+    frames = _scene()
+    win = specs.cv2_window(cv2, frames[0].shape, specs.K)
+    s = rv.Superimposer(frames[0].shape, specs.K, device="cpu")
+    for f in frames:
+        got = win(f)
+        s.update(f)
+    np.testing.assert_array_equal(got, s.N.numpy())
+    with pytest.raises(ValueError, match="k >= 2"):
+        specs.cv2_window(cv2, frames[0].shape, 1)
+
+
+def test_cv2_composition_outputs():
+    import cv2
+
+    frames = _scene()
+    luts = np.stack([np.arange(256, dtype=np.uint8), 255 - np.arange(256, dtype=np.uint8)])
+    comp = specs.cv2_composition(cv2, frames[0].shape, specs.K, luts)
+    win = specs.cv2_window(cv2, frames[0].shape, specs.K)
+    for f in frames:
+        hists, green = comp(f)
+        n = win(f)
+    view = np.minimum(n, 255).astype(np.uint8)
+    cur = frames[-1]
+    for c in range(3):
+        np.testing.assert_array_equal(hists[c].ravel(), np.bincount(cur[..., c].ravel(), minlength=256))
+        np.testing.assert_array_equal(hists[3 + c].ravel(), np.bincount(view[..., c].ravel(), minlength=256))
+    for j, lut in enumerate(luts):
+        mp = lut[cur]
+        want = int(np.count_nonzero((mp[..., 1] > mp[..., 0]) & (mp[..., 1] > mp[..., 2])))
+        assert green[j] == want
+    assert specs.cv2_histogram(cv2, cur)[1].ravel().tolist() == np.bincount(cur[..., 1].ravel(),
+                                                                           minlength=256).tolist()
+
+
+def test_torch_baselines_match():
+    torch = pytest.importorskip("torch")
+    x = torch.randn(100, 4, dtype=torch.float64)
+    out = torch.empty_like(x)
+    specs.torch_boost(torch, x, torch.tensor(specs.BETA), out)
+    np.testing.assert_allclose(out.numpy(), x.numpy() @ specs.numpy_boost_matrix(specs.BETA).T, rtol=1e-12)
+    frames = _scene()
+    hist = specs.torch_histogram(torch, 3, "cpu")
+    got = hist(torch.from_numpy(frames[0])).numpy().reshape(3, 256)
+    np.testing.assert_array_equal(got, np.stack([np.bincount(frames[0][..., c].ravel(), minlength=256)
+                                                 for c in range(3)]))
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the package's imports: bench never imports the CLI, and its modules form no cycle
+
+
+def _imports(path):
+    import ast
+
+    with open(path) as fh:
+        tree = ast.parse(fh.read())
+    out = set()
+    for node in ast.walk(tree):  # module level and inside functions alike
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 1 and node.module:
+                out.add(node.module.split(".")[0])
+            elif node.level == 1:
+                out.update(a.name for a in node.names)
+            elif node.level == 2 and node.module:
+                out.add(".." + node.module.split(".")[0])
+            elif node.level == 2:
+                out.update(".." + a.name for a in node.names)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return out
+
+
+def test_bench_imports_no_cli_and_no_cycle():
+    import os.path
+
+    pkg = os.path.dirname(bench.__file__)
+    mods = {m[:-3]: _imports(os.path.join(pkg, m)) for m in os.listdir(pkg) if m.endswith(".py")}
+    assert {"__init__", "harness", "specs", "machine", "report"} <= set(mods)
+    for name, deps in mods.items():
+        assert not {"..cli", "relvis_warp.cli", "..bench"} & deps, (name, deps)
+        if name not in ("__init__", "__main__"):
+            assert "__init__" not in deps and "." not in deps, name  # no submodule imports the package itself
+    graph = {m: {d for d in deps if d in mods} for m, deps in mods.items()}
+    done, stack = set(), []
+
+    def visit(m):
+        assert m not in stack, f"import cycle: {' -> '.join(stack + [m])}"
+        if m in done:
+            return
+        stack.append(m)
+        for d in graph[m]:
+            visit(d)
+        stack.pop()
+        done.add(m)
+
+    for m in graph:
+        visit(m)
+    # a fresh interpreter: importing bench loads neither the CLI nor OpenCV (the CLI quiets cv2 before it loads)
+    code = "import sys, relvis_warp.bench; print('relvis_warp.cli' in sys.modules, 'cv2' in sys.modules)"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.split() == ["False", "False"], p.stderr
