@@ -20,29 +20,13 @@ import json
 import os
 import sys
 
+from . import bench
+from ._arrays import get_device, init
+from .errors import InputError
+
+__all__ = ["entry", "main"]
+
 EXIT_OK, EXIT_BUG, EXIT_INPUT, EXIT_PARTIAL, EXIT_INTERRUPT, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
-
-
-def _quiet_warp():
-    """Warp's start-up lines (and its native 'no CUDA driver' notice on CPU-only machines) are not the CLI's
-    output: keep stderr for relvis's own one-line messages."""
-    import os
-
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING
-    try:
-        saved = os.dup(2)
-    except OSError:
-        wp.init()
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            wp.init()
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -90,8 +74,6 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="print what the container says about a video")
     i.add_argument("video")
 
-    from . import bench
-
     bench.add_parser(sub)
     return p
 
@@ -101,26 +83,16 @@ def _config(a, out, **extra):
     from .pipeline import PipelineConfig
 
     if a.k < 1:
-        raise _usage(f"--k must be >= 1, got {a.k}")
+        raise InputError(f"--k must be >= 1, got {a.k}")
     if a.max_frames is not None and a.max_frames < 1:
-        raise _usage(f"--max-frames must be >= 1, got {a.max_frames}")
+        raise InputError(f"--max-frames must be >= 1, got {a.max_frames}")
     maps = tuple(m.strip() for m in a.maps.split(",") if m.strip())
     feats = tuple(f.strip() for f in a.features.split(",") if f.strip())
     cfg = PipelineConfig(out=out, k=a.k, maps=maps, delta=a.delta, device=a.device, max_frames=a.max_frames,
                          plots=not a.no_plots, progress=False if a.quiet else None, features=feats,
                          correspondence=a.correspondence, **extra)
-    from ._arrays import get_device
-
     get_device(cfg.device)  # an unknown device is bad input, said now
     return cfg
-
-
-class _Usage(Exception):
-    pass
-
-
-def _usage(msg):
-    return _Usage(msg)
 
 
 def _report(summary, quiet: bool) -> int:
@@ -148,7 +120,7 @@ def _demo(a) -> int:
     try:
         w, h = (int(v) for v in a.size.lower().split("x"))
     except ValueError:
-        raise _usage(f"--size: expected WIDTHxHEIGHT such as 640x360, got {a.size!r}") from None
+        raise InputError(f"--size: expected WIDTHxHEIGHT such as 640x360, got {a.size!r}") from None
     cfg = _config(a, a.out)
     scene = SyntheticScene(width=w, height=h, n_frames=a.frames, seed=a.seed, device=cfg.device)
     source = scene.source(device_frames=True)
@@ -164,19 +136,19 @@ def _run(a) -> int:
     cols = None
     if a.imu_columns is not None:
         if a.imu_format != "csv":
-            raise _usage("--imu-columns goes with --imu-format csv")
+            raise InputError("--imu-columns goes with --imu-format csv")
         from .io.imu import parse_columns
 
         cols = parse_columns(a.imu_columns)
     elif a.imu and a.imu_format == "csv":
-        raise _usage("--imu-format csv needs --imu-columns (e.g. t=time,gyro_x=gx,...); or use --imu-format auto")
+        raise InputError("--imu-format csv needs --imu-columns (e.g. t=time,gyro_x=gx,...); or use --imu-format auto")
     imu = None
     if a.imu:
         imu = read_imu(a.imu, format=a.imu_format, columns=cols) if cols else read_imu(a.imu, format=a.imu_format)
     try:
         source = open_source(a.video, backend=a.backend, device=cfg.device)
     except ImportError as e:  # the decoder's optional package is missing: a user error, said in one line
-        raise _usage(str(e)) from None
+        raise InputError(str(e)) from None
     if a.frames_csv:
         source = with_frame_timestamps(source, a.frames_csv, reference=a.frame_time)
     summary = Pipeline(cfg).run(source, imu)
@@ -231,22 +203,29 @@ def _on_sigterm():
 
 
 def main(argv=None) -> int:
+    """Run one ``relvis`` command: parse the options, then demo, run, info or bench (:func:`relvis_warp.bench.main`).
+
+    Args:
+        argv: the command line after ``relvis`` (a list of strings); None: ``sys.argv[1:]``.
+
+    Returns:
+        The exit code: 0 done; 2 bad input or unusable output (one ``relvis: error:`` line on stderr); 3 the stream
+        stopped early (the frames before are written); 130 interrupted; 143 terminated (SIGTERM); bench: 1 when a
+        measurement failed.
+
+    Raises:
+        SystemExit: from argparse, for ``--help`` or options it cannot parse (exit code 2, its usage on stderr).
+        Exception: an unexpected internal error (a bug), with its traceback.
+    """
     a = _parser().parse_args(argv)
     _quiet_decoders()  # before anything imports cv2
-    _quiet_warp()
+    init()  # Warp's start-up lines and its "no CUDA driver" notice are not the CLI's output
     _on_sigterm()
     _one_line_warnings()
-    from .errors import InputError
-
     try:
         if a.cmd == "bench":
-            from . import bench
-
             return bench.main(a)
         return {"demo": _demo, "run": _run, "info": _info}[a.cmd](a)
-    except _Usage as e:
-        print(f"relvis: error: {e}", file=sys.stderr)
-        return EXIT_INPUT
     except (InputError, ValueError) as e:
         # InputError is bad input by definition; a ValueError here comes from validating the user's settings
         print(f"relvis: error: {e}", file=sys.stderr)
@@ -266,9 +245,18 @@ def main(argv=None) -> int:
 
 
 def entry() -> None:
-    """The ``relvis`` command: :func:`main`, then a prompt exit. Once main has returned every output is complete, so
-    a SIGINT / SIGTERM from then on is ignored, and the interpreter's teardown (half a second of freeing Warp's
-    modules and arrays, during which Python no longer handles signals) is skipped after the exit handlers ran."""
+    """The ``relvis`` console script: :func:`main` on ``sys.argv``, then a prompt exit.
+
+    Once main has returned every output is complete, so a SIGINT / SIGTERM from then on is ignored, and the
+    interpreter's teardown (half a second of freeing Warp's modules and arrays, during which Python no longer
+    handles signals) is skipped after the exit handlers ran.
+
+    Returns:
+        Never: the process exits with :func:`main`'s code.
+
+    Raises:
+        SystemExit: from argparse, for ``--help`` or options it cannot parse.
+    """
     import atexit
     import signal
 
