@@ -9,6 +9,8 @@ import pytest
 import warp as wp
 from conftest import sync
 
+from relvis_warp.bench.harness import bytes_copy, bytes_upload
+
 D2D = 256 << 20
 H2D = 64 << 20
 
@@ -20,7 +22,7 @@ def test_copy_ceiling_large(benchmark, bench_device):
     sync(bench_device)
     benchmark.group = f"ceiling {bench_device}"
     benchmark.extra_info.update(kernel="copy 256 MiB", impl="warp.copy", n=D2D, dtype="uint8", device=bench_device,
-                                bytes=2 * D2D)
+                                bytes=bytes_copy(D2D))
     benchmark(lambda: (wp.copy(dst, src), sync(bench_device)))
 
 
@@ -34,5 +36,5 @@ def test_upload_ceiling(benchmark, bench_device, pinned):
     sync(bench_device)
     benchmark.group = f"ceiling {bench_device}"
     benchmark.extra_info.update(kernel=f"upload 64 MiB {'pinned' if pinned else 'pageable'}", impl="warp.copy",
-                                n=H2D, dtype="uint8", device=bench_device, bytes=H2D)
+                                n=H2D, dtype="uint8", device=bench_device, bytes=bytes_upload(H2D))
     benchmark(lambda: (wp.copy(dev, host), sync(bench_device)))

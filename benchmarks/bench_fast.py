@@ -14,8 +14,8 @@ NumPy in and out on the CPU (allocation and read-back included). OpenCV runs wit
 Interleaving: pytest-benchmark times one test after another, minutes apart, on a shared machine; here every timed
 relvis call follows an untimed OpenCV call on the same frame and every timed OpenCV call an untimed relvis call
 (``benchmark.pedantic`` with the other contender as ``setup``), so both see the same machine state.
-``python benchmarks/bench_fast.py`` prints the round-robin table (``interleave.rounds``: relvis 1 and 2 threads and
-OpenCV, once each per round, medians).
+``python benchmarks/bench_fast.py`` prints the round-robin table (``relvis_warp.bench.harness.rounds``: relvis 1 and
+2 threads and OpenCV, once each per round, medians).
 ``RELVIS_BENCH_FRAMES`` picks frame sizes (comma-separated names from FRAMES; default 1080p).
 Run: ``pytest benchmarks/bench_fast.py --benchmark-json=bench.json`` then ``python benchmarks/report.py bench.json``.
 """
@@ -25,10 +25,13 @@ import os
 import numpy as np
 import pytest
 import warp as wp
-from conftest import graph_or_plain, sync
+from conftest import graph_or_plain, real_frames, sync
 
-from relvis_warp import parallel
-from relvis_warp.corners import FastDetector, fast
+from relvis_warp import FastDetector, fast, parallel
+from relvis_warp.bench.harness import rounds as run_rounds
+from relvis_warp.bench.machine import cpu_summary
+from relvis_warp.bench.report import rounds_table
+from relvis_warp.bench.specs import FAST_THRESHOLD, bytes_fast, cv2_fast
 
 cv2 = pytest.importorskip("cv2")
 
@@ -36,7 +39,7 @@ FRAMES = {"720p": (720, 1280), "1080p": (1080, 1920), "4K": (2160, 3840)}
 SIZES = [s for s in os.environ.get("RELVIS_BENCH_FRAMES", "1080p").split(",") if s]
 CONTENTS = ["texture", "blocks", "real"]
 THREADS = [1, 2]
-THRESHOLD = 20
+THRESHOLD = FAST_THRESHOLD
 ROUNDS = 31
 
 
@@ -70,8 +73,6 @@ def _frame(size, content):
     if content == "texture":
         return cv2.GaussianBlur(rng.integers(0, 256, (h, w), dtype=np.uint8), (7, 7), 1.5)
     if content == "real":
-        from interleave import real_frames
-
         fr = real_frames((h, w), 1)
         if fr is None:
             pytest.skip("no phone recording in ../shared/data")
@@ -85,7 +86,7 @@ def _frame(size, content):
 
 def _cv2_detector(nonmax):
     cv2.setNumThreads(os.cpu_count() or 1)
-    return cv2.FastFeatureDetector_create(THRESHOLD, nonmax, cv2.FAST_FEATURE_DETECTOR_TYPE_9_16)
+    return cv2_fast(cv2, THRESHOLD, nonmax)
 
 
 def _opencv(img, nonmax):
@@ -102,7 +103,7 @@ def _info(benchmark, size, device, impl, content="", nonmax=None, kernel="fast",
         kernel = f"fast {content} " + ("nms" if nonmax else "no_nms") + (f" {threads}thr" if threads else "")
     benchmark.group = f"{kernel} {device} uint8 {size}"
     benchmark.extra_info.update(kernel=kernel, impl=impl, n=h * w, dtype="uint8", device=device, size=size,
-                                bytes=factor * h * w, content=content, threshold=THRESHOLD, nonmax=nonmax,
+                                bytes=factor * bytes_fast(h, w), content=content, threshold=THRESHOLD, nonmax=nonmax,
                                 threads=threads)
 
 
@@ -170,9 +171,8 @@ def test_opencv(benchmark, size, content, nonmax, threads):
 
 def interleaved(sizes=tuple(SIZES), contents=tuple(CONTENTS), threads=tuple(THREADS), nonmax=(True,), rounds=ROUNDS):
     """Median ms of ``FastDetector.detect`` (each CPU thread count) and OpenCV per frame, timed round-robin
-    (:func:`interleave.rounds`). Returns rows ``{size, content, nms, keypoints, impl, threads, ms}``."""
-    from interleave import rounds as run_rounds
-
+    (:func:`relvis_warp.bench.harness.rounds`). Returns rows ``{size, content, nms, keypoints, impl, threads,
+    ms}``."""
     rows = []
     for size in sizes:
         for content in contents:
@@ -201,16 +201,12 @@ def interleaved(sizes=tuple(SIZES), contents=tuple(CONTENTS), threads=tuple(THRE
 
 def test_interleaved_cpu():
     """The round-robin CPU comparison, short (5 rounds, suppression on); the figures go to the captured output."""
-    from interleave import table
-
-    print("\n" + table(interleaved(rounds=5), ("size", "content"), lambda r: "cv2" in r["impl"]))
+    print("\n" + rounds_table(interleaved(rounds=5), ("size", "content"), lambda r: "cv2" in r["impl"]))
 
 
 if __name__ == "__main__":
     import argparse
     import json
-
-    from interleave import cpu_info, table
 
     p = argparse.ArgumentParser(description="FAST-9: relvis (1 and 2 CPU threads) against OpenCV, round-robin")
     p.add_argument("--frames", default=",".join(SIZES))
@@ -222,8 +218,8 @@ if __name__ == "__main__":
     a = p.parse_args()
     res = interleaved(tuple(a.frames.split(",")), tuple(a.contents.split(",")),
                       tuple(int(t) for t in a.threads.split(",")), (True, False) if a.no_nms else (True,), a.rounds)
-    print(cpu_info())
-    print(table(res, ("size", "content", "nms"), lambda r: "cv2" in r["impl"]))
+    print(cpu_summary())
+    print(rounds_table(res, ("size", "content", "nms"), lambda r: "cv2" in r["impl"]))
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(res, fh, indent=1)

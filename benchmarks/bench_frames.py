@@ -4,12 +4,14 @@ Each row records its minimal bytes (``extra_info["bytes"]``) so ``report.py`` gi
 the same run's copy ceiling (a device copy of one frame). With n = H * W * C bytes per frame:
 
 - superimpose step (sliding window, k = 4): read frame, previous frame, oldest difference, N (uint16); write
-  N, the new difference and the previous frame: 9 n.
-- sensor maps (M maps): read the frame, write M maps: (1 + M) n.
-- fused pass (k = 4, M = 3 maps written, image histogram, N-view histogram, green counts): 9 n + 3 n.
+  N, the new difference and the previous frame: 9 n (``relvis_warp.bench.specs.bytes_superimpose``).
+- sensor maps (M maps): read the frame, write M maps: (1 + M) n (``bytes_sensor_maps``).
+- fused pass (k = 4, M = 3 maps written, image histogram, N-view histogram, green counts): 9 n + 3 n
+  (``bytes_fused``).
 
-Baselines are what a user would write instead: on the CPU cv2.absdiff + cv2.add/subtract for the window,
-cv2.calcHist per channel, NumPy table lookups for the maps; on CUDA the same in PyTorch.
+Baselines are what a user would write instead, the ones ``relvis bench`` times (``relvis_warp.bench.specs``): on the
+CPU the OpenCV composition of every output of the pass (``cv2_composition``), on CUDA the same in PyTorch
+(``torch_composition``, without the green counts).
 Sizes: RELVIS_BENCH_FRAMES (e.g. "720p,1080p"; default all three).
 """
 
@@ -18,14 +20,24 @@ import os
 import numpy as np
 import pytest
 import warp as wp
-from conftest import graph_or_plain, sync, torch_or_skip
+from conftest import graph_or_plain, real_frames, sync, torch_or_skip
 
 from relvis_warp import frames as F
+from relvis_warp.bench.harness import rounds as run_rounds
+from relvis_warp.bench.machine import cpu_summary
+from relvis_warp.bench.report import rounds_table
+from relvis_warp.bench.specs import (
+    MAPS,
+    K,
+    bytes_fused,
+    bytes_sensor_maps,
+    bytes_superimpose,
+    cv2_composition,
+    torch_composition,
+)
 
 RES = {"720p": (720, 1280), "1080p": (1080, 1920), "4K": (2160, 3840)}
 PICK = os.environ.get("RELVIS_BENCH_FRAMES", ",".join(RES)).split(",")
-K = 4
-MAPS = 3
 
 
 def pytest_generate_tests(metafunc):
@@ -69,7 +81,7 @@ def test_superimpose_step(benchmark, bench_device, res, frames):
     fn()
     sync(bench_device)
     n = frames[0].size
-    _info(benchmark, "superimpose step", res, bench_device, "relvis", 9 * n, n)
+    _info(benchmark, "superimpose step", res, bench_device, "relvis", bytes_superimpose(*frames.shape[1:], K), n)
     benchmark(lambda: (fn(), sync(bench_device)))
 
 
@@ -81,7 +93,7 @@ def test_sensor_maps(benchmark, bench_device, res, frames, m):
     F.sensor_map(img, lam, out=out)
     sync(bench_device)
     n = frames[0].size
-    _info(benchmark, f"sensor maps x{m}", res, bench_device, "relvis", (1 + m) * n, n)
+    _info(benchmark, f"sensor maps x{m}", res, bench_device, "relvis", bytes_sensor_maps(*frames.shape[1:], m), n)
     benchmark(lambda: (F.sensor_map(img, lam, out=out), sync(bench_device)))
 
 
@@ -106,7 +118,7 @@ def test_fused_pass(benchmark, bench_device, res, frames):
     sync(bench_device)
     n = frames[0].size
     _info(benchmark, "fused pass", res, bench_device, "relvis" + (" (graph)" if bench_device != "cpu" else ""),
-          (9 + MAPS) * n, n)
+          bytes_fused(*frames.shape[1:], K, MAPS), n)
     benchmark(lambda: (fn(), sync(bench_device)))
 
 
@@ -116,7 +128,7 @@ def test_fused_composition_cpu(benchmark, res, frames):
     step = _composition(frames, K, F.sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu").numpy())
     step()
     n = frames[0].size
-    _info(benchmark, "fused pass", res, "cpu", "cv2 + numpy composition", (9 + MAPS) * n, n)
+    _info(benchmark, "fused pass", res, "cpu", "cv2 + numpy composition", bytes_fused(*frames.shape[1:], K, MAPS), n)
     benchmark(step)
 
 
@@ -126,32 +138,19 @@ def test_fused_composition_torch(benchmark, bench_device, res, frames):
         pytest.skip("the CPU baseline is the OpenCV composition")
     torch = torch_or_skip(bench_device)
     dev = [torch.from_numpy(f).cuda() for f in frames]
-    h, w, c = frames.shape[1:]
-    luts = torch.from_numpy(F.sensor_lut(np.array([1.0, 2.0, 3.0]), device=bench_device).numpy()).cuda()
-    ring = torch.zeros((K - 1, h, w, c), dtype=torch.int16, device="cuda")
-    acc = torch.zeros((h, w, c), dtype=torch.int32, device="cuda")
-    offs = torch.arange(c, device="cuda") * 256
-    state = {"i": 1, "prev": dev[0].clone()}
+    luts = F.sensor_lut(np.array([1.0, 2.0, 3.0]), device=bench_device).numpy()
+    comp = torch_composition(torch, frames.shape[1:], K, luts, dev[0].device)
+    comp(dev[0])  # the first frame's difference is with itself
+    it = iter(range(1, 1 << 62))
 
     def step():
-        i = state["i"]
-        cur = dev[i % len(dev)]
-        d = (cur.to(torch.int16) - state["prev"].to(torch.int16)).abs()
-        slot = (i - 1) % (K - 1)
-        acc.sub_(ring[slot]).add_(d)
-        ring[slot] = d
-        state["prev"] = cur
-        view = acc.clamp(max=255)
-        hist = torch.bincount((cur.to(torch.int64) + offs).reshape(-1), minlength=256 * c)
-        hist_n = torch.bincount((view.to(torch.int64) + offs).reshape(-1), minlength=256 * c)
-        maps = luts[:, cur.to(torch.int64)]
-        state["i"] = i + 1
+        out = comp(dev[next(it) % len(dev)])
         torch.cuda.synchronize()
-        return hist, hist_n, maps
+        return out
 
     step()
     n = frames[0].size
-    _info(benchmark, "fused pass", res, bench_device, "torch composition", (9 + MAPS) * n, n)
+    _info(benchmark, "fused pass", res, bench_device, "torch composition", bytes_fused(*frames.shape[1:], K, MAPS), n)
     benchmark(step)
 
 
@@ -172,36 +171,13 @@ CONFIGS = {
 
 
 def _composition(frames, k, luts):
+    """:func:`relvis_warp.bench.specs.cv2_composition` stepping through ``frames`` (frame 0 first, untimed)."""
     import cv2
 
-    h, w, c = frames.shape[1:]
-    ring = np.zeros((max(k - 1, 1), h, w, c), np.uint8)
-    acc = np.zeros((h, w, c), np.uint16)
-    st = {"i": 1, "prev": frames[0].copy()}
-
-    def step():
-        i = st["i"]
-        cur = frames[i % len(frames)]
-        d = cv2.absdiff(cur, st["prev"])
-        slot = (i - 1) % (k - 1)
-        if i > k - 1:
-            cv2.subtract(acc, ring[slot], dst=acc, dtype=cv2.CV_16U)
-        cv2.add(acc, d, dst=acc, dtype=cv2.CV_16U)
-        ring[slot] = d
-        st["prev"] = cur
-        view = cv2.convertScaleAbs(acc)
-        hists = [cv2.calcHist([cur], [ch], None, [256], [0, 256]) for ch in range(c)]
-        hists += [cv2.calcHist([view], [ch], None, [256], [0, 256]) for ch in range(c)]
-        green = []
-        for lut in luts:
-            mp = cv2.LUT(cur, lut)
-            b, g, r = cv2.split(mp)
-            green.append(cv2.countNonZero(cv2.bitwise_and(cv2.compare(g, b, cv2.CMP_GT),
-                                                          cv2.compare(g, r, cv2.CMP_GT))))
-        st["i"] = i + 1
-        return hists, green
-
-    return step
+    comp = cv2_composition(cv2, frames.shape[1:], k, luts)
+    comp(frames[0])
+    it = iter(range(1, 1 << 62))
+    return lambda: comp(frames[next(it) % len(frames)])
 
 
 def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real"):
@@ -209,8 +185,6 @@ def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real
     timed round-robin. Frames: the phone recording resized (``content="real"``, when present) or a synthetic moving
     texture. Returns rows ``{config, content, impl, threads, ms}``."""
     import cv2
-    from interleave import real_frames
-    from interleave import rounds as run_rounds
 
     from relvis_warp import parallel
 
@@ -252,16 +226,13 @@ def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real
 
 def test_interleaved_cpu():
     """The interleaved CPU comparison, short (3 rounds, 720p only); the figures go to the captured output."""
-    from interleave import table
-
-    print("\n" + table(interleaved(configs=("720p k4 m3",), rounds=3), ("config",), lambda r: "cv2" in r["impl"]))
+    rows = interleaved(configs=("720p k4 m3",), rounds=3)
+    print("\n" + rounds_table(rows, ("config",), lambda r: "cv2" in r["impl"]))
 
 
 if __name__ == "__main__":
     import argparse
     import json
-
-    from interleave import cpu_info, table
 
     p = argparse.ArgumentParser(description="the fused pass against the OpenCV composition, interleaved, CPU")
     p.add_argument("--configs", default=",".join(CONFIGS))
@@ -271,8 +242,8 @@ if __name__ == "__main__":
     p.add_argument("--json", default=None)
     a = p.parse_args()
     res = interleaved(tuple(a.configs.split(",")), tuple(int(t) for t in a.threads.split(",")), a.rounds, a.content)
-    print(cpu_info())
-    print(table(res, ("config",), lambda r: "cv2" in r["impl"]))
+    print(cpu_summary())
+    print(rounds_table(res, ("config",), lambda r: "cv2" in r["impl"]))
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(res, fh, indent=1)

@@ -1,11 +1,13 @@
 """histogram of 720p, 1080p and 4K uint8 RGB frames against OpenCV and NumPy (CPU) and PyTorch (CPU, CUDA).
 
 Bytes moved (the minimal traffic): the frame is read once, H * W * 3 bytes; the (3, 256) int64 counts are
-noise. The "copy" rows are the device-to-device copy of the same frame (bytes read and written).
+noise (``relvis_warp.bench.specs.bytes_histogram``). The "copy" rows are the device-to-device copy of the same frame
+(bytes read and written).
 The relvis rows time a ``wp.array`` frame with ``out=`` a ``wp.array`` (on CUDA captured in a graph: a
 memset and one launch); "relvis numpy" times the public call with NumPy in and out on the CPU.
-Baselines: ``cv2.calcHist`` once per channel; ``np.bincount`` / ``torch.bincount`` of the bytes offset by
-256 * channel (one pass for all channels). Every timed call ends with a device sync.
+Baselines: ``cv2.calcHist`` once per channel and ``torch.bincount`` of the bytes offset by 256 * channel (one pass
+for all channels), as ``relvis bench`` times them (``specs.cv2_histogram``, ``specs.torch_histogram``), and
+``np.bincount`` the same two ways. Every timed call ends with a device sync.
 ``RELVIS_BENCH_FRAMES`` picks frame sizes (comma-separated names from FRAMES).
 Run: ``pytest benchmarks/bench_histogram.py --benchmark-json=bench.json`` then
 ``python benchmarks/report.py bench.json``. The CPU comparison with the contenders interleaved in one run (relvis at
@@ -18,15 +20,17 @@ import os
 import numpy as np
 import pytest
 import warp as wp
-from conftest import graph_or_plain, sync, torch_or_skip
-from interleave import header, real_frames, table
-from interleave import rounds as run_rounds
+from conftest import graph_or_plain, real_frames, sync, torch_or_skip
 
-from relvis_warp.histograms import histogram
+from relvis_warp import histogram
+from relvis_warp.bench.harness import rounds as run_rounds
+from relvis_warp.bench.machine import conditions
+from relvis_warp.bench.report import rounds_table
+from relvis_warp.bench.specs import CHANNELS, bytes_histogram, cv2_histogram, torch_histogram
 
 FRAMES = {"720p": (720, 1280), "1080p": (1080, 1920), "4K": (2160, 3840)}
 SIZES = [s for s in os.environ.get("RELVIS_BENCH_FRAMES", ",".join(FRAMES)).split(",") if s]
-C = 3
+C = CHANNELS
 OFFSETS = np.array([0, 256, 512], np.uint16)
 
 
@@ -48,7 +52,7 @@ def _info(benchmark, size, device, impl, kernel="histogram", factor=1):
     h, w = FRAMES[size]
     benchmark.group = f"{kernel} {device} uint8 {size}"
     benchmark.extra_info.update(kernel=kernel, impl=impl, n=h * w, dtype="uint8", device=device, size=size,
-                                bytes=factor * h * w * C)
+                                bytes=factor * bytes_histogram(h, w, C))
 
 
 def test_copy_ceiling(benchmark, bench_device, size):
@@ -87,7 +91,7 @@ def test_opencv(benchmark, size):
     img = _frame(size)
 
     def run():
-        return [cv2.calcHist([img], [c], None, [256], [0, 256]) for c in range(C)]
+        return cv2_histogram(cv2, img)
 
     np.testing.assert_array_equal(np.stack([h.ravel() for h in run()]), _ref(img))  # (256,) or (256, 1)
     _info(benchmark, size, "cpu", f"cv2.calcHist x3 ({cv2.getNumThreads()} threads)")
@@ -110,10 +114,10 @@ def test_torch_bincount(benchmark, bench_device, size):
     tdev = "cuda" if bench_device.startswith("cuda") else "cpu"
     host = _frame(size)
     img = torch.from_numpy(host).to(tdev)
-    offs = torch.tensor([0, 256, 512], dtype=torch.int32, device=tdev)
+    hist = torch_histogram(torch, C, tdev)
 
     def fn():
-        return torch.bincount((img.view(-1, C).to(torch.int32) + offs).view(-1), minlength=C * 256)
+        return hist(img)
 
     def run():
         r = fn()
@@ -130,10 +134,10 @@ def test_torch_bincount(benchmark, bench_device, size):
 #
 # pytest-benchmark times each test on its own, minutes apart; on a shared 2-core machine that drifts more than the
 # differences measured here. ``interleaved`` times every contender once per round, round after round
-# (:func:`interleave.rounds`), so all see the same machine state. Frames: random (every bin equally likely: the easy
-# case for counting) and real content (the phone recording in ../shared/data, resized: long runs of equal values, the
-# hard case for read-modify-write counting). Run ``python benchmarks/bench_histogram.py`` (``--threads 1,2
-# --rounds 31 --frames 720p,1080p,4K``).
+# (:func:`relvis_warp.bench.harness.rounds`), so all see the same machine state. Frames: random (every bin equally
+# likely: the easy case for counting) and real content (the phone recording in ../shared/data, resized: long runs of
+# equal values, the hard case for read-modify-write counting). Run ``python benchmarks/bench_histogram.py``
+# (``--threads 1,2 --rounds 31 --frames 720p,1080p,4K``).
 
 
 def _real_frame(size):
@@ -182,8 +186,7 @@ def interleaved(sizes=("720p", "1080p", "4K"), threads=(1, 2), rounds=31, conten
                     contenders[("relvis numpy in/out", t)] = relvis_np
                 if cv2 is not None:
                     nt = cv2.getNumThreads()
-                    contenders[("cv2.calcHist x3", nt)] = lambda host=host: [
-                        cv2.calcHist([host], [c], None, [256], [0, 256]) for c in range(C)]
+                    contenders[("cv2.calcHist x3", nt)] = lambda host=host: cv2_histogram(cv2, host)
                 contenders[("np.bincount x3 (per channel)", 1)] = lambda host=host: [
                     np.bincount(host[..., c].ravel(), minlength=256) for c in range(C)]
                 contenders[("np.bincount (channel offsets)", 1)] = lambda host=host: np.bincount(
@@ -204,13 +207,14 @@ def interleaved(sizes=("720p", "1080p", "4K"), threads=(1, 2), rounds=31, conten
 
 
 def format_rows(rows):
-    """The rows as :func:`interleave.table`, each with its ratio to the same group's first baseline row."""
-    return table(rows, ("size", "content"), lambda r: r["impl"].startswith("cv2"))
+    """The rows as :func:`relvis_warp.bench.report.rounds_table`, each with its ratio to the same group's first
+    baseline row."""
+    return rounds_table(rows, ("size", "content"), lambda r: r["impl"].startswith("cv2"))
 
 
 def test_interleaved_cpu(size):
     """The interleaved CPU comparison, short (7 rounds); the figures go to the captured output."""
-    print("\n" + header() + "\n" + format_rows(interleaved(sizes=(size,), rounds=7)))
+    print("\n" + conditions() + "\n" + format_rows(interleaved(sizes=(size,), rounds=7)))
 
 
 if __name__ == "__main__":
@@ -223,7 +227,7 @@ if __name__ == "__main__":
     p.add_argument("--rounds", type=int, default=31)
     p.add_argument("--json", default=None)
     a = p.parse_args()
-    print(header())
+    print(conditions())
     res = interleaved(sizes=tuple(a.frames.split(",")), threads=tuple(int(t) for t in a.threads.split(",")),
                       rounds=a.rounds)
     print(format_rows(res))

@@ -13,33 +13,12 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import graph_or_plain, sync, torch_or_skip
-from interleave import header, table
-from interleave import rounds as run_rounds
 
 import relvis_warp as rv
-from relvis_warp.bench import (
-    _torch_boost,  # the baseline relvis bench times too
-    blas_threads,
-)
-
-BETA = np.array([0.3, -0.2, 0.5])
-ANGLES = (0.1, 0.2, 0.3, 0.05, 0.1, 0.15)
-
-
-def _np_boost_matrix(beta):
-    """The passive boost matrix for velocity ``beta`` (float64, NumPy): the reference the kernel is checked against."""
-    beta = np.asarray(beta, np.float64)
-    g = 1 / np.sqrt(1 - beta @ beta)
-    m = np.eye(4)
-    m[0, 0] = g
-    m[0, 1:] = m[1:, 0] = -g * beta
-    m[1:, 1:] += g * g / (1 + g) * np.outer(beta, beta)
-    return m
-
-
-def _np_rotation4d():
-    """Eq. 28 for ANGLES, from the library on the host (its own test checks it against Eq. 27)."""
-    return np.asarray(rv.rotation4d(*ANGLES))
+from relvis_warp.bench.harness import rounds as run_rounds
+from relvis_warp.bench.machine import blas_threads, conditions
+from relvis_warp.bench.report import rounds_table
+from relvis_warp.bench.specs import ANGLES, BETA, bytes_boost, reference_matrix, torch_boost
 
 
 @pytest.fixture(params=[np.float32, np.float64], ids=["f32", "f64"])
@@ -55,7 +34,7 @@ def _data(n, dt, device):
 def _info(benchmark, kernel, n, dt, device, impl):
     benchmark.group = f"{kernel} {device} {np.dtype(dt).name} n={n}"
     benchmark.extra_info.update(kernel=kernel, impl=impl, n=n, dtype=np.dtype(dt).name, device=device,
-                                bytes=2 * 4 * n * np.dtype(dt).itemsize)
+                                bytes=bytes_boost(n, dt))
 
 
 def test_copy_ceiling(benchmark, bench_device, n, dt):
@@ -87,8 +66,7 @@ def test_relvis(benchmark, bench_device, n, dt, kernel):
     fn = graph_or_plain(bench_device, call)
     fn()
     sync(bench_device)
-    M = _np_boost_matrix(BETA) if kernel == "boost" else _np_rotation4d()
-    ref = x[:1000].astype(np.float64) @ np.asarray(M).T
+    ref = x[:1000].astype(np.float64) @ reference_matrix(kernel).T
     np.testing.assert_allclose(out.numpy()[:1000], ref, rtol=1e-4, atol=1e-4)
     _info(benchmark, kernel, n, dt, bench_device, "relvis" + (" (graph)" if bench_device != "cpu" else ""))
     benchmark(lambda: (fn(), sync(bench_device)))
@@ -97,7 +75,7 @@ def test_relvis(benchmark, bench_device, n, dt, kernel):
 @pytest.mark.parametrize("kernel", ["boost", "rotate4d"])
 def test_numpy(benchmark, n, dt, kernel):
     x, _ = _data(n, dt, "cpu")
-    M = (_np_boost_matrix(BETA) if kernel == "boost" else _np_rotation4d()).astype(dt)
+    M = reference_matrix(kernel).astype(dt)
     out = np.empty_like(x)
     _info(benchmark, kernel, n, dt, "cpu", "numpy x @ M.T")
     benchmark(lambda: np.matmul(x, M.T, out=out))
@@ -124,9 +102,9 @@ def test_torch(benchmark, bench_device, n, dt, kernel):
         beta = torch.tensor(BETA, dtype=tdt, device=tdev)
 
         def fn():
-            _torch_boost(torch, x, beta, out)
+            torch_boost(torch, x, beta, out)
     else:
-        R = torch.tensor(_np_rotation4d(), dtype=tdt, device=tdev)
+        R = torch.tensor(reference_matrix("rotate4d"), dtype=tdt, device=tdev)
 
         def fn():
             torch.matmul(x, R.T, out=out)
@@ -145,9 +123,9 @@ def test_torch(benchmark, bench_device, n, dt, kernel):
 #
 # pytest-benchmark times each test on its own, minutes apart; on a shared 2-core machine that drifts more than the
 # differences measured here. ``interleaved`` times every contender once per round, round after round
-# (:func:`interleave.rounds`), so they all see the same machine state; the medians are then comparable. Run
-# ``python benchmarks/bench_lorentz.py`` (add ``--threads 1,2 --n 1048576 --rounds 31``), or the quick pytest form
-# ``test_interleaved_cpu``.
+# (:func:`relvis_warp.bench.harness.rounds`), so they all see the same machine state; the medians are then
+# comparable. Run ``python benchmarks/bench_lorentz.py`` (add ``--threads 1,2 --n 1048576 --rounds 31``), or the
+# quick pytest form ``test_interleaved_cpu``.
 
 
 def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.float64), kernels=("boost",)):
@@ -166,7 +144,7 @@ def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.flo
             for dt in dtypes:
                 x, wx = _data(n, dt, "cpu")
                 out = wp.empty_like(wx)
-                M = (_np_boost_matrix(BETA) if kernel == "boost" else _np_rotation4d()).astype(dt)
+                M = reference_matrix(kernel).astype(dt)
                 Mt = np.ascontiguousarray(M.T)
                 hout = np.empty_like(x)
                 if kernel == "boost":
@@ -204,15 +182,16 @@ def interleaved(n=1 << 20, threads=(1, 2), rounds=31, dtypes=(np.float32, np.flo
 
 
 def format_rows(rows):
-    """The rows as :func:`interleave.table`, each with its ratio to the same group's first baseline row."""
-    return table(rows, ("kernel", "dtype"), lambda r: r["impl"].startswith("numpy"))
+    """The rows as :func:`relvis_warp.bench.report.rounds_table`, each with its ratio to the same group's first
+    baseline row."""
+    return rounds_table(rows, ("kernel", "dtype"), lambda r: r["impl"].startswith("numpy"))
 
 
 def test_interleaved_cpu(n):
     """The interleaved CPU comparison, short (7 rounds, 1M vectors at most); the figures go to the captured output."""
     if n > 1 << 20:
         pytest.skip("the quick form runs 1M four-vectors; run the script for larger sizes")
-    print("\n" + header() + "\n" + format_rows(interleaved(n=n, rounds=7, kernels=("boost", "rotate4d"))))
+    print("\n" + conditions() + "\n" + format_rows(interleaved(n=n, rounds=7, kernels=("boost", "rotate4d"))))
 
 
 if __name__ == "__main__":
@@ -226,7 +205,7 @@ if __name__ == "__main__":
     p.add_argument("--kernels", default="boost,rotate4d")
     p.add_argument("--json", default=None)
     a = p.parse_args()
-    print(header())
+    print(conditions())
     res = interleaved(n=a.n, threads=tuple(int(t) for t in a.threads.split(",")), rounds=a.rounds,
                       kernels=tuple(a.kernels.split(",")))
     print(format_rows(res))

@@ -1,11 +1,15 @@
-"""Benchmark fixtures: devices, sizes, and the sync that every timed region ends with.
+"""Benchmark fixtures: devices, sizes, the sync that every timed region ends with, CUDA-graph capture of a timed
+call, and frames of the phone recording.
 
 Sizes come from RELVIS_BENCH_SIZES (comma-separated element counts; default 1M and 16M four-vectors).
-Compilation and warm-up happen before ``benchmark(...)``; each timed call ends with a device sync.
+Compilation and warm-up happen before ``benchmark(...)``; each timed call ends with a device sync. What each kernel's
+benchmark times (inputs, bytes, baselines) and the round-robin timing of the scripts' CPU comparisons live in the
+package, ``relvis_warp.bench.specs`` and ``relvis_warp.bench.harness``; here only what pytest-benchmark needs.
 """
 
 import os
 
+import numpy as np
 import pytest
 import warp as wp
 
@@ -51,3 +55,30 @@ def graph_or_plain(device, fn):
         return fn
 
     return replay
+
+
+PHONE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data", "phone-walk",
+                     "video.mp4")
+
+
+def real_frames(shape, count: int, skip: int = 30):
+    """``count`` consecutive frames of the phone recording (../shared/data) resized to ``shape`` (H, W), uint8 BGR,
+    or None without OpenCV or the recording."""
+    try:
+        import cv2
+    except ImportError:
+        return None
+    if not os.path.exists(PHONE):
+        return None
+    cap = cv2.VideoCapture(PHONE)
+    out = []
+    try:
+        for i in range(skip + count):
+            ok, f = cap.read()
+            if not ok:
+                return None
+            if i >= skip:
+                out.append(np.ascontiguousarray(cv2.resize(f, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)))
+    finally:
+        cap.release()
+    return np.stack(out)
