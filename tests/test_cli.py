@@ -222,6 +222,15 @@ def test_bench_quick_json(tmp_path):
     assert p.returncode == 2 and "boots" in one_line_error(p)
 
 
+def test_bench_help_lists_its_options():
+    """``relvis bench --help`` is the bench package's own parser, wired in by the CLI (which bench never imports)."""
+    p = relvis("bench", "--help")
+    assert p.returncode == 0 and p.stdout.startswith("usage: relvis bench ")
+    for opt in ("--device", "--quick", "--sizes", "--repeats", "--kernels", "--dtype", "--json", "--no-graph",
+                "--no-baseline"):
+        assert opt in p.stdout, opt
+
+
 def tiny_video(path, w=1, h=1, n=3):
     cv2 = pytest.importorskip("cv2")
     vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (w, h))

@@ -256,7 +256,8 @@ def torch_boost(torch, x, beta, out) -> None:
 
 
 def cv2_window(cv2, shape, k: int = K):
-    """The sliding window as an OpenCV user composes it: ``absdiff``, subtract the oldest difference, add the new.
+    """The sliding window as an OpenCV user composes it: ``absdiff``, widen to uint16, subtract the oldest difference,
+    add the new (same-type ``cv2.subtract`` / ``cv2.add``: OpenCV's fast paths, faster than mixed-type calls).
 
     Args:
         cv2: the ``cv2`` module.
@@ -273,20 +274,22 @@ def cv2_window(cv2, shape, k: int = K):
     if k < 2:
         raise ValueError(f"k: the window keeps differences for k >= 2, got {k}")
     shape = tuple(shape)
-    ring = np.zeros((k - 1, *shape), np.uint8)
+    ring = [np.zeros(shape, np.uint16) for _ in range(k - 1)]
     acc = np.zeros(shape, np.uint16)
-    st = {"i": 0, "prev": None}
+    d8 = np.empty(shape, np.uint8)
+    state = {"i": 0, "prev": None, "d16": np.zeros(shape, np.uint16)}
 
     def step(cur):
-        i = st["i"]
-        d = cv2.absdiff(cur, cur if st["prev"] is None else st["prev"])
-        slot = i % (k - 1)
-        if i >= k - 1:
-            cv2.subtract(acc, ring[slot], dst=acc, dtype=cv2.CV_16U)
-        cv2.add(acc, d, dst=acc, dtype=cv2.CV_16U)
-        ring[slot] = d
-        st["prev"] = cur
-        st["i"] = i + 1
+        prev = state["prev"] if state["prev"] is not None else cur
+        cv2.absdiff(cur, prev, dst=d8)
+        d16 = state["d16"]
+        np.copyto(d16, d8)
+        slot = state["i"] % (k - 1)
+        cv2.subtract(acc, ring[slot], dst=acc)
+        cv2.add(acc, d16, dst=acc)
+        ring[slot], state["d16"] = d16, ring[slot]
+        state["prev"] = cur
+        state["i"] += 1
         return acc
 
     return step
@@ -367,8 +370,8 @@ def torch_histogram(torch, channels: int, device):
 def cv2_composition(cv2, shape, k: int, luts: np.ndarray):
     """Every output of the fused pass as an OpenCV user composes it: the window (:func:`cv2_window`), N's saturating
     uint8 view (``cv2.convertScaleAbs``), the histograms of the frame and of the view (``cv2.calcHist`` per
-    channel), and per map the map image (``cv2.LUT``) and its strict-green count (``cv2.split``, ``cv2.compare``,
-    ``cv2.bitwise_and``, ``cv2.countNonZero``).
+    channel), and per map the map image (``cv2.LUT`` into a preallocated array) and its strict-green count
+    (``cv2.split``, ``cv2.compare``, ``cv2.bitwise_and``, ``cv2.countNonZero``).
 
     Args:
         cv2: the ``cv2`` module.
@@ -384,17 +387,20 @@ def cv2_composition(cv2, shape, k: int, luts: np.ndarray):
     """
     if len(shape) != 3 or shape[2] != 3:
         raise ValueError(f"shape: the green test needs (H, W, 3) BGR frames, got {tuple(shape)}")
+    shape = tuple(shape)
     win = cv2_window(cv2, shape, k)
+    view = np.empty(shape, np.uint8)
+    maps = np.empty((len(luts), *shape), np.uint8)
     c = shape[2]
 
     def step(cur):
-        view = cv2.convertScaleAbs(win(cur))
+        cv2.convertScaleAbs(win(cur), dst=view)
         hists = [cv2.calcHist([cur], [ch], None, [256], [0, 256]) for ch in range(c)]
         hists += [cv2.calcHist([view], [ch], None, [256], [0, 256]) for ch in range(c)]
         green = []
-        for lut in luts:
-            mp = cv2.LUT(cur, lut)
-            b, g, r = cv2.split(mp)
+        for j, lut in enumerate(luts):
+            cv2.LUT(cur, lut, dst=maps[j])
+            b, g, r = cv2.split(maps[j])
             green.append(cv2.countNonZero(cv2.bitwise_and(cv2.compare(g, b, cv2.CMP_GT),
                                                           cv2.compare(g, r, cv2.CMP_GT))))
         return hists, green
