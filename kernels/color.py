@@ -35,7 +35,15 @@ per thread on CUDA (``chunk = 1``, ``row0 = 0``), a whole row on the CPU backend
 ``relvis_warp.color`` launches bands of rows side by side, each from its own ``row0``).
 """
 
+from types import SimpleNamespace
+
 import warp as wp
+
+from .registry import KernelTable
+
+__all__ = [
+    "CHROMA_EIGHTHS", "FRACTION_BITS", "HALF", "KERNELS", "ROT_180", "ROT_CCW90", "ROT_CW90", "ROT_NONE", "SHIFT",
+]
 
 wp.set_module_options({"optimization_level": 3, "enable_backward": False})
 
@@ -61,55 +69,63 @@ def _saturate(acc: int) -> wp.uint8:
     return wp.uint8(v)
 
 
-@wp.kernel(enable_backward=False)
-def _nv12_to_bgr(y: wp.array2d(dtype=wp.uint8), uv: wp.array2d(dtype=wp.uint8), width: int, height: int, cw: int,
-                 ch: int, y0: int, cy: int, crv: int, cgu: int, cgv: int, cbu: int, bilinear: int, swap: int,
-                 rot: int, row0: int, out: wp.array3d(dtype=wp.uint8), chunk: int):
-    rr, t = wp.tid()
-    r = rr + row0  # the output row: a CPU band launches rows [row0, row0 + its rows)
-    ow = out.shape[1]
-    c_end = wp.min(t * chunk + chunk, ow)
-    for c in range(t * chunk, c_end):
-        sy = r
-        sx = c
-        if rot == ROT_CW90:
-            sy = height - 1 - c
-            sx = r
-        elif rot == ROT_180:
-            sy = height - 1 - r
-            sx = width - 1 - c
-        elif rot == ROT_CCW90:
-            sy = c
-            sx = width - 1 - r
-        i = wp.min(sy >> 1, ch - 1)
-        j = wp.min(sx >> 1, cw - 1)
-        u8 = int(0)
-        v8 = int(0)
-        if bilinear == 0:
-            u8 = int(uv[i, 2 * j]) * 8
-            v8 = int(uv[i, 2 * j + 1]) * 8
-        else:
-            i2 = wp.max(i - 1, 0)  # even rows: the chroma row above is the farther one
-            if (sy & 1) == 1:
-                i2 = wp.min(i + 1, ch - 1)
-            if (sx & 1) == 0:
-                u8 = (3 * int(uv[i, 2 * j]) + int(uv[i2, 2 * j])) * 2
-                v8 = (3 * int(uv[i, 2 * j + 1]) + int(uv[i2, 2 * j + 1])) * 2
+def _build() -> SimpleNamespace:
+    """``KERNELS[()]``: ``nv12_to_bgr``, the row kernel of the module doc."""
+
+    @wp.kernel(enable_backward=False)
+    def _nv12_to_bgr(y: wp.array2d(dtype=wp.uint8), uv: wp.array2d(dtype=wp.uint8), width: int, height: int, cw: int,
+                     ch: int, y0: int, cy: int, crv: int, cgu: int, cgv: int, cbu: int, bilinear: int, swap: int,
+                     rot: int, row0: int, out: wp.array3d(dtype=wp.uint8), chunk: int):
+        rr, t = wp.tid()
+        r = rr + row0  # the output row: a CPU band launches rows [row0, row0 + its rows)
+        ow = out.shape[1]
+        c_end = wp.min(t * chunk + chunk, ow)
+        for c in range(t * chunk, c_end):
+            sy = r
+            sx = c
+            if rot == ROT_CW90:
+                sy = height - 1 - c
+                sx = r
+            elif rot == ROT_180:
+                sy = height - 1 - r
+                sx = width - 1 - c
+            elif rot == ROT_CCW90:
+                sy = c
+                sx = width - 1 - r
+            i = wp.min(sy >> 1, ch - 1)
+            j = wp.min(sx >> 1, cw - 1)
+            u8 = int(0)
+            v8 = int(0)
+            if bilinear == 0:
+                u8 = int(uv[i, 2 * j]) * 8
+                v8 = int(uv[i, 2 * j + 1]) * 8
             else:
-                j2 = wp.min(j + 1, cw - 1)
-                u8 = 3 * (int(uv[i, 2 * j]) + int(uv[i, 2 * j2])) + int(uv[i2, 2 * j]) + int(uv[i2, 2 * j2])
-                v8 = (3 * (int(uv[i, 2 * j + 1]) + int(uv[i, 2 * j2 + 1])) + int(uv[i2, 2 * j + 1])
-                      + int(uv[i2, 2 * j2 + 1]))
-        yd = cy * ((int(y[sy, sx]) - y0) * 8)
-        ud = u8 - 1024
-        vd = v8 - 1024
-        red = _saturate(yd + crv * vd)
-        green = _saturate(yd - cgu * ud - cgv * vd)
-        blue = _saturate(yd + cbu * ud)
-        if swap == 0:
-            out[r, c, 0] = blue
-            out[r, c, 2] = red
-        else:
-            out[r, c, 0] = red
-            out[r, c, 2] = blue
-        out[r, c, 1] = green
+                i2 = wp.max(i - 1, 0)  # even rows: the chroma row above is the farther one
+                if (sy & 1) == 1:
+                    i2 = wp.min(i + 1, ch - 1)
+                if (sx & 1) == 0:
+                    u8 = (3 * int(uv[i, 2 * j]) + int(uv[i2, 2 * j])) * 2
+                    v8 = (3 * int(uv[i, 2 * j + 1]) + int(uv[i2, 2 * j + 1])) * 2
+                else:
+                    j2 = wp.min(j + 1, cw - 1)
+                    u8 = 3 * (int(uv[i, 2 * j]) + int(uv[i, 2 * j2])) + int(uv[i2, 2 * j]) + int(uv[i2, 2 * j2])
+                    v8 = (3 * (int(uv[i, 2 * j + 1]) + int(uv[i, 2 * j2 + 1])) + int(uv[i2, 2 * j + 1])
+                          + int(uv[i2, 2 * j2 + 1]))
+            yd = cy * ((int(y[sy, sx]) - y0) * 8)
+            ud = u8 - 1024
+            vd = v8 - 1024
+            red = _saturate(yd + crv * vd)
+            green = _saturate(yd - cgu * ud - cgv * vd)
+            blue = _saturate(yd + cbu * ud)
+            if swap == 0:
+                out[r, c, 0] = blue
+                out[r, c, 2] = red
+            else:
+                out[r, c, 0] = red
+                out[r, c, 2] = blue
+            out[r, c, 1] = green
+
+    return SimpleNamespace(nv12_to_bgr=_nv12_to_bgr)
+
+
+KERNELS = KernelTable(_build, keys=[()])

@@ -29,9 +29,9 @@ OpenCV does: a 9-arc holds one pixel of each opposite pair (k, k + 8), so the qu
 on CUDA, all 8 pairs) must have a member beyond the threshold on the same side; only survivors get the full test
 and the score.
 
-Launch plans (the public wrapper is ``relvis_warp.corners``)
-----------------------------------------------------------
-* CPU (:data:`band_cpu`, in the Warp module :data:`CPU_MODULE`, so a CUDA load never builds it): the interior rows
+Launch plans (the public wrapper is ``relvis_warp.corners``; every kernel is in ``KERNELS[()]``)
+------------------------------------------------------------------------------------------
+* CPU (``band_cpu``, in the Warp module :data:`CPU_MODULE`, so a CUDA load never builds it): the interior rows
   ``[3, H - 3)`` are cut into chunks (4 per thread; 1 for one thread), and one launch per CPU thread (prerecorded,
   run side by side on ``relvis_warp.parallel``' pool; a CPU launch releases the GIL) claims chunks from an atomic
   counter until none is left, so a thread that starts late (waking an idle core took 20 us typically and up to
@@ -58,22 +58,32 @@ Launch plans (the public wrapper is ``relvis_warp.corners``)
   keypoints, up to the capacity, zeroing them for the next frame; no thread ever waits for another inside a
   launch. Every output is a function of the frame alone, whatever the thread count and whichever thread ran a
   chunk: the keypoints, their order and the corner map are identical for 1, 2 or 7 threads. Colour frames first
-  go through :data:`gray_cpu`, in row bands (a pool step before).
-* CUDA: :data:`score_pixels` (one thread per pixel, 2-D launch), then three tiled launches with one block per
-  row: :data:`nms_count_tiled` (the row's kept count, a block reduction), :data:`scan_rows_tiled` (one block:
-  an exclusive scan of the row counts into row offsets, and the totals) and :data:`write_tiled` (a block scan
+  go through ``gray_cpu``, in row bands (a pool step before).
+* CUDA: ``score_pixels`` (one thread per pixel, 2-D launch), then three tiled launches with one block per
+  row: ``nms_count_tiled`` (the row's kept count, a block reduction), ``scan_rows_tiled`` (one block:
+  an exclusive scan of the row counts into row offsets, and the totals) and ``write_tiled`` (a block scan
   of the kept flags gives each keypoint its slot ``row_offset + rank``). The output is in row-major order and
   deterministic, the first ``capacity`` keypoints are the ones kept on overflow, and every launch has fixed
   arguments and writes everything it reads later (graph-capturable, no memset, no host sync).
 
-:data:`gray_rows` converts 3- or 4-channel BGR(A) to gray exactly as ``cv2.cvtColor(COLOR_BGR2GRAY)`` does for
+``gray_rows`` converts 3- or 4-channel BGR(A) to gray exactly as ``cv2.cvtColor(COLOR_BGR2GRAY)`` does for
 uint8: ``(3735 B + 19235 G + 9798 R + 16384) >> 15`` (checked against cv2 5.1 for all 2**24 colours; the older
 14-bit coefficients 1868/9617/4899 differ for 43,864 of them).
 """
 
 import re
+from types import SimpleNamespace
 
 import warp as wp
+
+from . import swar as S
+from .registry import KernelTable
+
+__all__ = [
+    "BLOCK", "BORDER", "CPU_MODULE", "GRAY_B", "GRAY_G", "GRAY_R", "GRAY_SHIFT", "KERNELS", "VEC16I", "arc_score",
+    "chunk_cpu", "clear_row", "corner_code", "corner_codes", "ctz", "fetch_add", "full_test", "gray_span", "key_score",
+    "kept", "nms_row_cpu", "nms_value", "quarter_test", "score_row_cpu", "screen_row", "store_codes", "write_cpu",
+]
 
 # -O3 for the CPU backend too (its default is -O2)
 wp.set_module_options({"optimization_level": 3, "enable_backward": False})
@@ -88,25 +98,25 @@ GRAY_G = 19235
 GRAY_R = 9798
 GRAY_SHIFT = 15
 
-vec16i = wp.types.vector(16, wp.int32)
+VEC16I = wp.types.vector(16, wp.int32)
 
 
 @wp.func
-def arc_score(d: vec16i) -> int:
+def arc_score(d: VEC16I) -> int:
     """``max(q0, -q1) - 1`` over the 16 arcs of 9 of the circle differences ``d`` (see the module doc)."""
     # sliding minima / maxima by doubling: after the three passes mn4[i] = min(d[i .. i + 7]) (indices mod 16)
-    mn = vec16i()
-    mx = vec16i()
+    mn = VEC16I()
+    mx = VEC16I()
     for i in range(16):
         mn[i] = wp.min(d[i], d[(i + 1) % 16])
         mx[i] = wp.max(d[i], d[(i + 1) % 16])
-    mn2 = vec16i()
-    mx2 = vec16i()
+    mn2 = VEC16I()
+    mx2 = VEC16I()
     for i in range(16):
         mn2[i] = wp.min(mn[i], mn[(i + 2) % 16])
         mx2[i] = wp.max(mx[i], mx[(i + 2) % 16])
-    mn4 = vec16i()
-    mx4 = vec16i()
+    mn4 = VEC16I()
+    mx4 = VEC16I()
     for i in range(16):
         mn4[i] = wp.min(mn2[i], mn2[(i + 4) % 16])
         mx4[i] = wp.max(mx2[i], mx2[(i + 4) % 16])
@@ -142,7 +152,7 @@ def full_test(img: wp.array(dtype=wp.uint8), W: int, p: int, v: int, t: int, x0:
                 wp.max(wp.min(x6, x14), wp.min(x7, x15)))
     if hi - v <= t and v - lo <= t:
         return 0
-    d = vec16i(v - x0, v - x1, v - x2, v - x3, v - x4, v - x5, v - x6, v - x7,
+    d = VEC16I(v - x0, v - x1, v - x2, v - x3, v - x4, v - x5, v - x6, v - x7,
                v - x8, v - x9, v - x10, v - x11, v - x12, v - x13, v - x14, v - x15)
     s = arc_score(d)
     if s >= t:
@@ -202,83 +212,6 @@ def key_score(code: wp.array(dtype=wp.uint8), p: int, with_score: int) -> float:
     if with_score != 0:
         return float(int(code[p]) - 1)
     return 0.0
-
-
-@wp.kernel(enable_backward=False)
-def gray_rows(src: wp.array(dtype=wp.uint8), C: int, dst: wp.array(dtype=wp.uint8), start: int, n: int, chunk: int):
-    # ``chunk`` pixels per thread (a row on the CPU, 1 on CUDA): BGR(A) -> gray as cv2.cvtColor(COLOR_BGR2GRAY)
-    p0 = start + wp.tid() * chunk
-    for p in range(p0, wp.min(p0 + chunk, n)):
-        q = p * C
-        g = (wp.static(GRAY_B) * int(src[q]) + wp.static(GRAY_G) * int(src[q + 1])
-             + wp.static(GRAY_R) * int(src[q + 2]) + wp.static(1 << (GRAY_SHIFT - 1))) >> wp.static(GRAY_SHIFT)
-        dst[p] = wp.uint8(g)
-
-
-@wp.kernel(enable_backward=False)
-def score_pixels(img: wp.array(dtype=wp.uint8), H: int, W: int, t: int, code: wp.array(dtype=wp.uint8)):
-    # CUDA: one thread per pixel, launched (H, W)
-    y, x = wp.tid()
-    c = int(0)
-    if y >= 3 and y < H - 3 and x >= 3 and x < W - 3:
-        c = corner_code(img, W, y * W + x, t)
-    code[y * W + x] = wp.uint8(c)
-
-
-@wp.kernel(enable_backward=False)
-def nms_count_tiled(code: wp.array(dtype=wp.uint8), H: int, W: int, nonmax: int,
-                    row_count: wp.array(dtype=wp.int32)):
-    # one block per row: the row's number of kept corners (a block reduction)
-    y, lane = wp.tid()
-    local = int(0)
-    if y >= 3 and y < H - 3:
-        for x in range(3 + lane, W - 3, wp.block_dim()):
-            local += kept(code, W, y * W + x, nonmax)
-    wp.tile_store(row_count, wp.tile_sum(wp.tile(local)), offset=y)
-
-
-@wp.kernel(enable_backward=False)
-def scan_rows_tiled(row_count: wp.array(dtype=wp.int32), H: int, cap: int, row_off: wp.array(dtype=wp.int32),
-                    counts: wp.array(dtype=wp.int32)):
-    # one block: row_off = exclusive scan of row_count; counts = [written (<= cap), found]
-    _b, lane = wp.tid()
-    carry = int(0)
-    for base in range(0, H, wp.block_dim()):
-        i = base + lane
-        v = int(0)
-        if i < H:
-            v = row_count[i]
-        inc = wp.tile_scan_inclusive(wp.tile(v))
-        e = wp.tile_extract(inc, lane) - v
-        if i < H:
-            row_off[i] = carry + e
-        carry += wp.tile_extract(inc, wp.block_dim() - 1)
-    if lane == 0:
-        counts[0] = wp.min(carry, cap)
-        counts[1] = carry
-
-
-@wp.kernel(enable_backward=False)
-def write_tiled(code: wp.array(dtype=wp.uint8), H: int, W: int, nonmax: int, with_score: int,
-                row_count: wp.array(dtype=wp.int32), row_off: wp.array(dtype=wp.int32), cap: int,
-                kps: wp.array2d(dtype=wp.float32)):
-    # one block per row: slot = the row's offset + the keypoint's rank in the row (a block scan per chunk)
-    y, lane = wp.tid()
-    if row_count[y] != 0:  # the same for every lane of the block
-        base = row_off[y]
-        carry = int(0)
-        for x0 in range(3, W - 3, wp.block_dim()):
-            x = x0 + lane
-            k = int(0)
-            if x < W - 3:
-                k = kept(code, W, y * W + x, nonmax)
-            inc = wp.tile_scan_inclusive(wp.tile(k))
-            slot = base + carry + wp.tile_extract(inc, lane) - k
-            if k != 0 and slot < cap:
-                kps[slot, 0] = float(x)
-                kps[slot, 1] = float(y)
-                kps[slot, 2] = key_score(code, y * W + x, with_score)
-            carry += wp.tile_extract(inc, wp.block_dim() - 1)
 
 
 # -- CPU plan -------------------------------------------------------------------------------------------------------
@@ -535,36 +468,6 @@ def ctz(x: wp.uint64) -> int:
     ...
 
 
-@wp.func_native("return reinterpret_cast<const unsigned char*>(a.data)[i];")
-def byte_at(a: wp.array(dtype=wp.uint8), i: int) -> int:
-    """``a[i]`` (contiguous), no stride multiplication."""
-    ...
-
-
-@wp.func_native("return reinterpret_cast<const wp::uint64*>(a.data)[i];")
-def word_at(a: wp.array(dtype=wp.uint64), i: int) -> wp.uint64:
-    """``a[i]`` (contiguous)."""
-    ...
-
-
-@wp.func_native("reinterpret_cast<wp::uint64*>(a.data)[i] = v;")
-def set_word(a: wp.array(dtype=wp.uint64), i: int, v: wp.uint64):
-    """``a[i] = v`` (contiguous)."""
-    ...
-
-
-@wp.func_native("""
-#if defined(__CUDA_ARCH__)
-for (int j = 0; j < n; ++j) reinterpret_cast<unsigned char*>(a.data)[i + j] = 0;
-#else
-if (n > 0) __builtin_memset(reinterpret_cast<unsigned char*>(a.data) + i, 0, (size_t)n);
-#endif
-""")
-def zero_bytes(a: wp.array(dtype=wp.uint8), i: int, n: int):
-    """``a[i : i + n] = 0`` (contiguous)."""
-    ...
-
-
 @wp.func
 def score_row_cpu(img: wp.array(dtype=wp.uint8), W: int, y: int, t: int, dst: wp.array(dtype=wp.uint8), d0: int,
                   scratch: wp.array(dtype=wp.uint64), bits: wp.array(dtype=wp.uint64), b0: int, mark: int,
@@ -578,12 +481,12 @@ def score_row_cpu(img: wp.array(dtype=wp.uint8), W: int, y: int, t: int, dst: wp
         n = wp.min(nx, 8)
         nwt = (nx + 7) // 8
         for g in range((nwt + 63) // 64):
-            sm = word_at(scratch, nwt + g)  # the words with a candidate
+            sm = S.word_at(scratch, nwt + g)  # the words with a candidate
             while sm != wp.uint64(0):
                 i = 64 * g + ctz(sm)
                 sm = sm & (sm - wp.uint64(1))
                 o = wp.max(wp.min(8 * i, nx - 8), 0)  # the word's first pixel (the last word ends the row)
-                cw = corner_codes(img, p0 + o, W, t, n, word_at(scratch, i))
+                cw = corner_codes(img, p0 + o, W, t, n, S.word_at(scratch, i))
                 if cw != wp.uint64(0):
                     store_codes(dst, d0 + 3 + o, n, cw, bits, b0, 3 + o, mark, dirty, g0)
 
@@ -595,7 +498,7 @@ def nms_row_cpu(up: wp.array(dtype=wp.uint8), u0: int, code: wp.array(dtype=wp.u
     the rows above and below at ``up[u0 + x]``, ``dn[n0 + x]``. Kept: ``code > max(1, the 8 neighbours' codes)``
     (OpenCV's ``score > neighbour score``, a non-corner counting as score 0)."""
     for w in range(wpr):
-        word = word_at(bits, b0 + w)
+        word = S.word_at(bits, b0 + w)
         if word != wp.uint64(0):
             keep = word
             m = word
@@ -603,14 +506,14 @@ def nms_row_cpu(up: wp.array(dtype=wp.uint8), u0: int, code: wp.array(dtype=wp.u
                 j = ctz(m)
                 m = m & (m - wp.uint64(1))
                 x = 64 * w + j
-                c = byte_at(code, c0 + x)
-                a = wp.max(wp.max(byte_at(up, u0 + x - 1), byte_at(up, u0 + x)), byte_at(up, u0 + x + 1))
-                b = wp.max(wp.max(byte_at(dn, n0 + x - 1), byte_at(dn, n0 + x)), byte_at(dn, n0 + x + 1))
-                e = wp.max(wp.max(byte_at(code, c0 + x - 1), byte_at(code, c0 + x + 1)), 1)
+                c = S.byte_at(code, c0 + x)
+                a = wp.max(wp.max(S.byte_at(up, u0 + x - 1), S.byte_at(up, u0 + x)), S.byte_at(up, u0 + x + 1))
+                b = wp.max(wp.max(S.byte_at(dn, n0 + x - 1), S.byte_at(dn, n0 + x)), S.byte_at(dn, n0 + x + 1))
+                e = wp.max(wp.max(S.byte_at(code, c0 + x - 1), S.byte_at(code, c0 + x + 1)), 1)
                 if c <= wp.max(wp.max(a, b), e):
                     keep = keep & ~(wp.uint64(1) << wp.uint64(j))
             if keep != word:
-                set_word(bits, b0 + w, keep)
+                S.set_word(bits, b0 + w, keep)
 
 
 @wp.func_native("""
@@ -633,7 +536,7 @@ def chunk_cpu(img: wp.array(dtype=wp.uint8), H: int, W: int, t: int, nonmax: int
     """Score rows ``[ya, yb)`` (each cleared of the last frame's codes first) and suppress them one row behind; the
     rows just outside (another chunk's) are scored again into ``halo`` (2 rows)."""
     if nonmax != 0:
-        zero_bytes(halo, 0, 2 * W)
+        S.zero_bytes(halo, 0, 2 * W)
         if ya - 1 >= 3:
             score_row_cpu(img, W, ya - 1, t, halo, 0, scratch, bits, 0, 0, dirty, 0)
         if yb < H - 3:
@@ -661,9 +564,9 @@ def write_cpu(code: wp.array(dtype=wp.uint8), bits: wp.array(dtype=wp.uint64), H
     n = int(0)
     for y in range(3, H - 3):
         for w in range(wpr):
-            m = word_at(bits, y * wpr + w)
+            m = S.word_at(bits, y * wpr + w)
             if m != wp.uint64(0):
-                set_word(bits, y * wpr + w, wp.uint64(0))
+                S.set_word(bits, y * wpr + w, wp.uint64(0))
             while m != wp.uint64(0):
                 if n < cap:
                     x = 64 * w + ctz(m)
@@ -671,34 +574,12 @@ def write_cpu(code: wp.array(dtype=wp.uint8), bits: wp.array(dtype=wp.uint64), H
                     kps[n, 1] = float(y)
                     s = float(0.0)
                     if with_score != 0:
-                        s = float(byte_at(code, y * W + x) - 1)
+                        s = float(S.byte_at(code, y * W + x) - 1)
                     kps[n, 2] = s
                 n += 1
                 m = m & (m - wp.uint64(1))
     counts[0] = wp.min(n, cap)
     counts[1] = n
-
-
-@wp.kernel(enable_backward=False, module=CPU_MODULE)
-def band_cpu(img: wp.array(dtype=wp.uint8), H: int, W: int, t: int, nonmax: int, rows: wp.array(dtype=wp.int32),
-             code: wp.array(dtype=wp.uint8), bits: wp.array(dtype=wp.uint64), wpr: int,
-             dirty: wp.array(dtype=wp.uint64), dwpr: int, halo: wp.array(dtype=wp.uint8),
-             scratch: wp.array(dtype=wp.uint64), sync: wp.array(dtype=wp.int64), bands: int, with_score: int,
-             cap: int, kps: wp.array2d(dtype=wp.float32), counts: wp.array(dtype=wp.int32)):
-    # CPU, one thread per band (one launch per pool thread): claim chunks of rows [rows[c], rows[c + 1]) until none
-    # is left, so a thread that starts late or runs slowly does less, and no thread waits for another. sync[0]
-    # counts claims: each frame makes exactly nc + bands (every band stops at its first claim past the chunks), so
-    # claim k is chunk k mod (nc + bands), with no reset; sync[1] counts finished chunks (nc a frame): the band that
-    # finishes a frame's last one writes the keypoints
-    nc = rows.shape[0] - 1
-    while True:
-        c = int(fetch_add(sync, 0, wp.int64(1)) % wp.int64(nc + bands))
-        if c >= nc:
-            break
-        chunk_cpu(img, H, W, t, nonmax, wp.max(rows[c], 3), wp.min(rows[c + 1], H - 3), code, bits, wpr, dirty, dwpr,
-                  halo, scratch)
-        if (fetch_add(sync, 1, wp.int64(1)) + wp.int64(1)) % wp.int64(nc) == wp.int64(0):
-            write_cpu(code, bits, H, W, wpr, with_score, cap, kps, counts)
 
 
 @wp.func_native("""
@@ -721,7 +602,116 @@ def gray_span(src: wp.array(dtype=wp.uint8), C: int, dst: wp.array(dtype=wp.uint
     ...
 
 
-@wp.kernel(enable_backward=False, module=CPU_MODULE)
-def gray_cpu(src: wp.array(dtype=wp.uint8), C: int, dst: wp.array(dtype=wp.uint8), p0: int, p1: int):
-    # CPU, one thread per band: pixels [p0, p1)
-    gray_span(src, C, dst, p0, p1)
+def _build() -> SimpleNamespace:
+    """``KERNELS[()]``: the CUDA plan's kernels (``gray_rows``, ``score_pixels``, ``nms_count_tiled``,
+    ``scan_rows_tiled``, ``write_tiled``) and, in the Warp module :data:`CPU_MODULE`, the CPU plan's (``band_cpu``,
+    ``gray_cpu``)."""
+
+    @wp.kernel(enable_backward=False)
+    def gray_rows(src: wp.array(dtype=wp.uint8), C: int, dst: wp.array(dtype=wp.uint8), start: int, n: int, chunk: int):
+        # ``chunk`` pixels per thread (a row on the CPU, 1 on CUDA): BGR(A) -> gray as cv2.cvtColor(COLOR_BGR2GRAY)
+        p0 = start + wp.tid() * chunk
+        for p in range(p0, wp.min(p0 + chunk, n)):
+            q = p * C
+            g = (wp.static(GRAY_B) * int(src[q]) + wp.static(GRAY_G) * int(src[q + 1])
+                 + wp.static(GRAY_R) * int(src[q + 2]) + wp.static(1 << (GRAY_SHIFT - 1))) >> wp.static(GRAY_SHIFT)
+            dst[p] = wp.uint8(g)
+
+
+    @wp.kernel(enable_backward=False)
+    def score_pixels(img: wp.array(dtype=wp.uint8), H: int, W: int, t: int, code: wp.array(dtype=wp.uint8)):
+        # CUDA: one thread per pixel, launched (H, W)
+        y, x = wp.tid()
+        c = int(0)
+        if y >= 3 and y < H - 3 and x >= 3 and x < W - 3:
+            c = corner_code(img, W, y * W + x, t)
+        code[y * W + x] = wp.uint8(c)
+
+
+    @wp.kernel(enable_backward=False)
+    def nms_count_tiled(code: wp.array(dtype=wp.uint8), H: int, W: int, nonmax: int,
+                        row_count: wp.array(dtype=wp.int32)):
+        # one block per row: the row's number of kept corners (a block reduction)
+        y, lane = wp.tid()
+        local = int(0)
+        if y >= 3 and y < H - 3:
+            for x in range(3 + lane, W - 3, wp.block_dim()):
+                local += kept(code, W, y * W + x, nonmax)
+        wp.tile_store(row_count, wp.tile_sum(wp.tile(local)), offset=y)
+
+
+    @wp.kernel(enable_backward=False)
+    def scan_rows_tiled(row_count: wp.array(dtype=wp.int32), H: int, cap: int, row_off: wp.array(dtype=wp.int32),
+                        counts: wp.array(dtype=wp.int32)):
+        # one block: row_off = exclusive scan of row_count; counts = [written (<= cap), found]
+        _b, lane = wp.tid()
+        carry = int(0)
+        for base in range(0, H, wp.block_dim()):
+            i = base + lane
+            v = int(0)
+            if i < H:
+                v = row_count[i]
+            inc = wp.tile_scan_inclusive(wp.tile(v))
+            e = wp.tile_extract(inc, lane) - v
+            if i < H:
+                row_off[i] = carry + e
+            carry += wp.tile_extract(inc, wp.block_dim() - 1)
+        if lane == 0:
+            counts[0] = wp.min(carry, cap)
+            counts[1] = carry
+
+
+    @wp.kernel(enable_backward=False)
+    def write_tiled(code: wp.array(dtype=wp.uint8), H: int, W: int, nonmax: int, with_score: int,
+                    row_count: wp.array(dtype=wp.int32), row_off: wp.array(dtype=wp.int32), cap: int,
+                    kps: wp.array2d(dtype=wp.float32)):
+        # one block per row: slot = the row's offset + the keypoint's rank in the row (a block scan per chunk)
+        y, lane = wp.tid()
+        if row_count[y] != 0:  # the same for every lane of the block
+            base = row_off[y]
+            carry = int(0)
+            for x0 in range(3, W - 3, wp.block_dim()):
+                x = x0 + lane
+                k = int(0)
+                if x < W - 3:
+                    k = kept(code, W, y * W + x, nonmax)
+                inc = wp.tile_scan_inclusive(wp.tile(k))
+                slot = base + carry + wp.tile_extract(inc, lane) - k
+                if k != 0 and slot < cap:
+                    kps[slot, 0] = float(x)
+                    kps[slot, 1] = float(y)
+                    kps[slot, 2] = key_score(code, y * W + x, with_score)
+                carry += wp.tile_extract(inc, wp.block_dim() - 1)
+
+    @wp.kernel(enable_backward=False, module=CPU_MODULE)
+    def band_cpu(img: wp.array(dtype=wp.uint8), H: int, W: int, t: int, nonmax: int, rows: wp.array(dtype=wp.int32),
+                 code: wp.array(dtype=wp.uint8), bits: wp.array(dtype=wp.uint64), wpr: int,
+                 dirty: wp.array(dtype=wp.uint64), dwpr: int, halo: wp.array(dtype=wp.uint8),
+                 scratch: wp.array(dtype=wp.uint64), sync: wp.array(dtype=wp.int64), bands: int, with_score: int,
+                 cap: int, kps: wp.array2d(dtype=wp.float32), counts: wp.array(dtype=wp.int32)):
+        # CPU, one thread per band (one launch per pool thread): claim chunks of rows [rows[c], rows[c + 1]) until none
+        # is left, so a thread that starts late or runs slowly does less, and no thread waits for another. sync[0]
+        # counts claims: each frame makes exactly nc + bands (every band stops at its first claim past the chunks), so
+        # claim k is chunk k mod (nc + bands), with no reset; sync[1] counts finished chunks (nc a frame): the band that
+        # finishes a frame's last one writes the keypoints
+        nc = rows.shape[0] - 1
+        while True:
+            c = int(fetch_add(sync, 0, wp.int64(1)) % wp.int64(nc + bands))
+            if c >= nc:
+                break
+            chunk_cpu(img, H, W, t, nonmax, wp.max(rows[c], 3), wp.min(rows[c + 1], H - 3), code, bits, wpr, dirty,
+                      dwpr, halo, scratch)
+            if (fetch_add(sync, 1, wp.int64(1)) + wp.int64(1)) % wp.int64(nc) == wp.int64(0):
+                write_cpu(code, bits, H, W, wpr, with_score, cap, kps, counts)
+
+    @wp.kernel(enable_backward=False, module=CPU_MODULE)
+    def gray_cpu(src: wp.array(dtype=wp.uint8), C: int, dst: wp.array(dtype=wp.uint8), p0: int, p1: int):
+        # CPU, one thread per band: pixels [p0, p1)
+        gray_span(src, C, dst, p0, p1)
+
+    return SimpleNamespace(gray_rows=gray_rows, score_pixels=score_pixels, nms_count_tiled=nms_count_tiled,
+                           scan_rows_tiled=scan_rows_tiled, write_tiled=write_tiled, band_cpu=band_cpu,
+                           gray_cpu=gray_cpu)
+
+
+KERNELS = KernelTable(_build, keys=[()])

@@ -2,10 +2,13 @@
 
 Per frame, with M map axes, and all arguments fixed (so a CUDA graph can replay the launches):
 
-CPU (``_begin``, then one ``_pass_band`` launch per row band side by side on the package's thread pool, then
-``_joint`` and ``_end``): ``_begin`` (M x 256 threads) computes lambda of every map from the previous and current
-samples (Eq. 55, with the project's policies) and the map tables (Eq. 56). A band (``BANDS[(A, C)]``, whole rows of
-the frame) walks its bytes in groups of whole words and whole pixels (8 bytes for C = 1, 24 for C = 3, 16 for
+The kernels are in :data:`KERNELS` (``KERNELS[()]``: begin, joint, end, begin_tiled; ``KERNELS[(A, C)].band``;
+``KERNELS[(A, C, R, block_dim, min_blocks)].pass_words``: see :func:`_build`).
+
+CPU (``begin``, then one ``band`` launch per row band side by side on the package's thread pool, then
+``joint`` and ``end``): ``begin`` (M x 256 threads) computes lambda of every map from the previous and current
+samples (Eq. 55, with the project's policies) and the map tables (Eq. 56). A band (``KERNELS[(A, C)].band``, whole
+rows of the frame) walks its bytes in groups of whole words and whole pixels (8 bytes for C = 1, 24 for C = 3, 16 for
 C = 4): per 8-byte word, Eq. 48's window with byte lanes in a uint64 (kernels/swar.py: one word load of the frame,
 the previous frame and the ring, N as four uint16 lanes per word; for k = 2 N is the new difference and nothing is
 read back), the uint8 view of N_k the same way, the requested map images (eight table lookups, one word store) and
@@ -14,26 +17,26 @@ equal values do not serialise on one counter). Per pixel, one increment of a joi
 (G, max(B, R)) (and of (G, min(B, R)) when some table falls): every Eq. 56 table is monotone in v, so map m's green
 value lut[G] is strictly the largest iff max(B, R) < ps[G] (ps[G] the first index of G's plateau) for a
 non-decreasing table, iff min(B, R) > pe[G] for a non-increasing one; the green count of every map then comes from
-the joint histogram (``_joint``: prefix sums per G; ``_end``: one lookup per G and map), and the pass costs the same
+the joint histogram (``joint``: prefix sums per G; ``end``: one lookup per G and map), and the pass costs the same
 for 1 or 16 axes. A table that is neither (none is, but it is checked) is tested pixel by pixel. Bytes that do not
-fill a group at a band's end take the scalar form. ``_end`` (M x C threads) sums the band partials in band order
+fill a group at a band's end take the scalar form. ``end`` (M x C threads) sums the band partials in band order
 (so results do not depend on the thread count), pushes the image histogram through the tables (the map histograms:
 no pixel pass) and keeps the samples for the next frame.
 
-CUDA (``_begin_tiled``, then :func:`pass_words`): two launches, designed for the copy bandwidth.
+CUDA (``begin_tiled``, then ``pass_words``): two launches, designed for the copy bandwidth.
 
-* ``_begin_tiled`` (one block per map) computes lambda and the table, and from the table the two things the pixel
+* ``begin_tiled`` (one block per map) computes lambda and the table, and from the table the two things the pixel
   pass reads from shared memory, packed 4 maps to a uint32 word (byte i: map 4 q + i, word v of group q):
   ``tab`` (the tables) and ``thr`` (green thresholds, below). It also classifies each table as non-decreasing,
   non-increasing or neither (``flags``).
-* :func:`pass_words`: a persistent grid (one block of ``BLOCK_DIM`` threads per SM by default) walks the frame as
+* ``pass_words``: a persistent grid (one block of ``BLOCK_DIM`` threads per SM by default) walks the frame as
   uint32 words, a grid-stride loop whose next frame word is loaded before the current one is processed. Per word:
   prev, the ring slot and N (4 uint16 as one uint64) are read and written 4 lanes at a time (``__vabsdiffu4``,
   ``__vadd2``/``__vsub2``: exact modular uint16 lanes, as the scalar code); the view of N is 4 bytes (``__vminu2``
   and one byte permute for "saturate"); both histograms count with one shared-memory atomic per byte on ``R``
-  replica columns (:func:`relvis_warp.kernels.histograms.accumulator`, no block barrier per value); each map image
-  gets one 32-bit store per word: one shared load of ``tab`` per byte serves 4 maps, a 4 x 4 byte transpose gives
-  the 4 output words.
+  replica columns (the ``acc`` of :data:`relvis_warp.kernels.histograms.KERNELS`, no block barrier per value);
+  each map image gets one 32-bit store per word: one shared load of ``tab`` per byte serves 4 maps, a 4 x 4 byte
+  transpose gives the 4 output words.
 * Green counts without table lookups of the other channels: every Eq. 56 table is monotone in v (non-decreasing
   for lambda <= 255, non-increasing above: the first frame's lambda = 128 / delta is not range-checked), so for a
   non-decreasing table the green value lut[G] is strictly the largest iff max(B, R) < ps[G], ps[G] the first index
@@ -51,12 +54,15 @@ The same kernels run on Warp's CPU backend (one lane per block, or real lanes wi
 where every CUDA intrinsic has a portable form: that is how the tests check the CUDA arithmetic without a GPU.
 """
 
-from functools import cache
+from types import SimpleNamespace
 
 import warp as wp
 
+from . import histograms as _hist
+from . import superimpose as _si
 from . import swar as S
-from .histograms import MODE_DIRECT, accumulator
+from .histograms import MODE_DIRECT
+from .registry import KernelTable
 from .sensor_map import (
     block_sync,
     byte_perm,
@@ -64,25 +70,34 @@ from .sensor_map import (
     load_row_word,
     load_word,
     lookup4,
+    map_hist_add,
+    map_hist_zero,
     map_value,
     store_row_word,
     store_word,
+    strict_green,
     tab_get,
     transpose4,
     vcmpgtu4,
     vcmpltu4,
 )
-from .superimpose import KERNELS as _SI
-from .superimpose import mean16, mean32
+from .superimpose import mean16, mean32, window_advance
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
 
+__all__ = [
+    "BAND_FLAGS", "BEGIN_BLOCK", "BLOCK_DIM", "BLOCKS_PER_SM", "CHANNELS", "FLAG_WORDS", "HIST_REPLICAS", "JOINT_BINS",
+    "JOINT_REPLICAS", "KERNELS", "MAX_BINS", "MAX_ITERS", "MAX_MAPS", "NEED_MIN", "PASS_STATE", "SLOTS", "TAB_WORDS",
+    "TICKET_SLOT", "replicas", "shared_bytes",
+]
+
 MAX_MAPS = 16
+#: channel counts of a frame
+CHANNELS = (1, 3, 4)
 MAX_BINS = 4 * 256  # C <= 4 channels x 256 values
 
-vec16i = wp.types.vector(MAX_MAPS, wp.int32)
-vec8u = wp.types.vector(8, wp.uint32)
+VEC8U = wp.types.vector(8, wp.uint32)
 
 #: per-band CPU counters: [0, MAX_MAPS) direct green counts, then whether a table is non-increasing
 NEED_MIN = wp.constant(16)
@@ -99,7 +114,7 @@ PASS_STATE = 4
 #: threads per block of the CUDA pass, and blocks per SM (the grid is persistent: sm_count * BLOCKS_PER_SM blocks)
 BLOCK_DIM = 1024
 BLOCKS_PER_SM = 1
-#: threads per block of ``_begin_tiled`` (one block per map, one thread per table entry)
+#: threads per block of ``begin_tiled`` (one block per map, one thread per table entry)
 BEGIN_BLOCK = 256
 #: most words one thread of the pass may take: its 16-bit green counters see at most 2 pixels a word (and the
 #: tail thread 2 more)
@@ -114,7 +129,7 @@ FLAG_WORDS = 8
 
 
 def shared_bytes(C: int, R: int) -> int:
-    """Dynamic shared memory of :func:`pass_words` (two histograms, two tables, the kinds, the slots)."""
+    """Dynamic shared memory of ``pass_words`` (two histograms, two tables, the kinds, the slots)."""
     return 2 * C * 256 * R * 4 + 2 * TAB_WORDS * 4 + FLAG_WORDS * 4 + SLOTS * 4
 
 
@@ -244,7 +259,7 @@ def kind_get(t: wp.tile[wp.uint32, FLAG_WORDS], i: int) -> wp.uint32: ...
 
 @wp.func
 def green_px(px: wp.uint32, g: int, ng: int, tab: wp.tile[wp.uint32, TAB_WORDS], thr: wp.tile[wp.uint32, TAB_WORDS],
-             kinds: wp.tile[wp.uint32, FLAG_WORDS], special: int, cnt: vec8u) -> vec8u:
+             kinds: wp.tile[wp.uint32, FLAG_WORDS], special: int, cnt: VEC8U) -> VEC8U:
     """Count the pixel (channels 0..2 in bytes 0..2 of px) in every map where its green value is the strict maximum.
 
     Map 4 q + i has its count in the 16-bit lane i // 2 of cnt[2 q + i % 2]."""
@@ -288,31 +303,12 @@ def green_px(px: wp.uint32, g: int, ng: int, tab: wp.tile[wp.uint32, TAB_WORDS],
 
 # -- CPU: begin, rows, end --------------------------------------------------------------------------------------
 
-@wp.kernel(enable_backward=False)
-def _begin(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64), prev_lam: wp.array(dtype=wp.float64),
-           state: wp.array(dtype=wp.int32), scale: wp.float64, eps: wp.float64, zero_policy: int, range_policy: int,
-           lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8)):
-    """CPU, thread (m, v): lambda of map m (Eq. 55) and its table entry v (Eq. 56)."""
-    m, v = wp.tid()
-    # the first frame of a stream has no s[n-1]: lambda = scale (r = 0)
-    lm = scale
-    if state[3] != 0:
-        lm = intensity(prev_s[m], cur_s[m], scale, eps, prev_lam[m], zero_policy, range_policy)
-    lut[m, v] = map_value(v, lm)
-    if v == 0:
-        lam[m] = lm
-
-
 @wp.func
 def _advance(state: wp.array(dtype=wp.int32), diffs: int):
-    """After a frame: count it, and the next frame's ring slot and whether it evicts one (diffs = k - 1)."""
-    seen = state[0] + 1
-    state[0] = seen
+    """After a frame: count it, and the next frame's ring slot and whether it evicts one (diffs = k - 1); from now
+    on there are previous samples."""
+    window_advance(state, diffs)
     state[3] = 1
-    d = seen - 1
-    if diffs > 0:
-        state[1] = d % diffs
-        state[2] = int(d >= diffs)
 
 
 @wp.func
@@ -341,103 +337,14 @@ def _green_kind(kinds: int) -> int:
     return 2
 
 
-@wp.kernel(enable_backward=False)
-def _joint(j1: wp.array2d(dtype=wp.int32), j2: wp.array2d(dtype=wp.int32), flags: wp.array2d(dtype=wp.int32),
-           e1: wp.array2d(dtype=wp.int32), f2: wp.array2d(dtype=wp.int32)):
-    """CPU, after the bands, thread G: e1[G, t] = pixels (all bands) with green G and max(others) < t (t <= G);
-    f2[G, t] = pixels with green G and min(others) > t (t >= G), the latter only when some table is
-    non-increasing (``flags[0, NEED_MIN]``)."""
-    G = wp.tid()
-    nb = j1.shape[0]
-    nr = wp.static(JOINT_REPLICAS)
-    acc = int(0)
-    e1[G, 0] = 0
-    for x in range(G):
-        for j in range(nb):
-            for r in range(nr):
-                acc += j1[j, r * wp.static(JOINT_BINS) + G * 256 + x]
-        e1[G, x + 1] = acc
-    if flags[0, NEED_MIN] != 0:
-        acc = int(0)
-        f2[G, 255] = 0
-        x = int(255)
-        while x > G:
-            for j in range(nb):
-                for r in range(nr):
-                    acc += j2[j, r * wp.static(JOINT_BINS) + G * 256 + x]
-            f2[G, x - 1] = acc
-            x -= 1
-
-
-@wp.kernel(enable_backward=False)
-def _end(hist32: wp.array2d(dtype=wp.int32), histn32: wp.array2d(dtype=wp.int32), flags: wp.array2d(dtype=wp.int32),
-         e1: wp.array2d(dtype=wp.int32), f2: wp.array2d(dtype=wp.int32), lut: wp.array2d(dtype=wp.uint8),
-         lam: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64), n_maps: int, green_on: int, diffs: int,
-         state: wp.array(dtype=wp.int32), hist: wp.array2d(dtype=wp.int64), histn: wp.array2d(dtype=wp.int64),
-         map_hist: wp.array3d(dtype=wp.int64), green: wp.array(dtype=wp.int64), prev_s: wp.array(dtype=wp.float64),
-         prev_lam: wp.array(dtype=wp.float64)):
-    """CPU, after the bands, thread (m, c): the band partials summed in band order, the map histograms through
-    the tables (no pixel pass), map m's green count, the bookkeeping for the next frame."""
-    m, c = wp.tid()
-    nb = hist32.shape[0]
-    if m < n_maps:
-        for v in range(256):
-            map_hist[m, c, v] = wp.int64(0)
-    nc = hist32.shape[1] // (256 * wp.static(HIST_REPLICAS))
-    for v in range(256):
-        h = int(0)
-        hn = int(0)
-        for j in range(nb):
-            for r in range(wp.static(HIST_REPLICAS)):
-                i = (r * nc + c) * 256 + v
-                h += hist32[j, i]
-                hn += histn32[j, i]
-        if m < n_maps:
-            w = int(lut[m, v])
-            map_hist[m, c, w] = map_hist[m, c, w] + wp.int64(h)
-        if m == 0:
-            hist[c, v] = wp.int64(h)
-            histn[c, v] = wp.int64(hn)
-    if c == 0 and m < n_maps:
-        kind = _green_kind(_table_kinds(lut, m))
-        tot = wp.int64(0)
-        if green_on == 0:
-            kind = 3  # fewer than 3 channels: no green
-        if kind == 0:
-            # strict green iff max(others) < ps[G], ps[G] the first index of G's plateau
-            ps = int(0)
-            for v in range(256):
-                if v > 0 and lut[m, v] != lut[m, v - 1]:
-                    ps = v
-                tot += wp.int64(e1[v, ps])
-        elif kind == 1:
-            # iff min(others) > pe[G], pe[G] the last index of G's plateau
-            pe = int(255)
-            v = int(255)
-            while v >= 0:
-                if v < 255 and lut[m, v] != lut[m, v + 1]:
-                    pe = v
-                tot += wp.int64(f2[v, pe])
-                v -= 1
-        elif kind == 2:
-            for j in range(nb):
-                tot += wp.int64(flags[j, m])
-        green[m] = tot
-    if c == 0 and m < n_maps:
-        prev_s[m] = cur_s[m]
-        if wp.isfinite(lam[m]):
-            prev_lam[m] = lam[m]
-    if m == 0 and c == 0:
-        _advance(state, diffs)
-
-
-def _build(A, C):
-    """The CPU band kernel for accumulator dtype A and C channels (see the module doc)."""
+def _build_band(A, C: int) -> SimpleNamespace:
+    """``band``: the CPU band kernel for accumulator dtype A and C channels (see the module doc)."""
     sfx = f"{A.__name__}_c{C}"
-    window_update = _SI[A]["window_update"]
-    display_value = _SI[A]["display_value"]
-    window_word = _SI[A]["window_word"]
-    display_word = _SI[A]["display_word"]
+    window = _si.KERNELS[A]
+    window_update = window.window_update
+    display_value = window.display_value
+    window_word = window.window_word
+    display_word = window.display_word
     #: bytes a group: whole words and whole pixels
     GROUP = {1: 8, 3: 24, 4: 16}[C]
     WORDS = GROUP // 8
@@ -504,7 +411,7 @@ def _build(A, C):
                 gv = S.byte_at_row(lut, m, S.byte_at(frame, q + 1))
                 b = S.byte_at_row(lut, m, S.byte_at(frame, q))
                 r = S.byte_at_row(lut, m, S.byte_at(frame, q + 2))
-                if b < gv and r < gv:
+                if strict_green(gv, b, r) != 0:
                     flags[m] = flags[m] + 1
 
     @wp.kernel(enable_backward=False, name=f"_pass_band_{sfx}")
@@ -562,11 +469,7 @@ def _build(A, C):
                         green_direct(frame, q, lut, n_maps, flags)
                         q += C
 
-    return _pass_band
-
-
-#: CPU band kernels by accumulator dtype and channel count
-BANDS = {(A, C): _build(A, C) for A in _SI for C in (1, 3, 4)}
+    return SimpleNamespace(band=_pass_band)
 
 
 # -- CUDA: begin (tables, thresholds, kinds) and the word pass --------------------------------------------------
@@ -587,94 +490,200 @@ def count_inc(t: wp.tile[wp.int32, 2], i: int): ...
 def count_get(t: wp.tile[wp.int32, 2], i: int) -> int: ...
 
 
-@wp.kernel(enable_backward=False)
-def _begin_tiled(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64),
-                 prev_lam: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32), scale: wp.float64,
-                 eps: wp.float64, zero_policy: int, range_policy: int, lam: wp.array(dtype=wp.float64),
-                 lut: wp.array2d(dtype=wp.uint8), tab8: wp.array(dtype=wp.uint8), thr8: wp.array(dtype=wp.uint8),
-                 flags8: wp.array(dtype=wp.uint8)):
-    """One block per map m: lambda, the table, and the packed bytes of map m in ``tab`` and ``thr`` (byte m % 4 of
-    word m // 4 * 256 + v) and in ``flags`` (see the module doc)."""
-    m, lane = wp.tid()
-    bd = wp.block_dim()
-    lm = scale
-    if state[3] != 0:
-        lm = intensity(prev_s[m], cur_s[m], scale, eps, prev_lam[m], zero_policy, range_policy)
-    row = wp.tile_zeros(shape=256, dtype=wp.int32, storage="shared")
-    turns = wp.tile_zeros(shape=2, dtype=wp.int32, storage="shared")
-    q = m // 4
-    i = m % 4
-    for v in range(lane, 256, bd):
-        val = map_value(v, lm)
-        lut[m, v] = val
-        tab8[(q * 256 + v) * 4 + i] = val
-        lut_set(row, v, int(val))
-    if lane == 0:
-        lam[m] = lm
-    block_sync()
-    for v in range(lane, 255, bd):
-        a = lut_get(row, v)
-        b = lut_get(row, v + 1)
-        if a > b:
-            count_inc(turns, 0)
-        if a < b:
-            count_inc(turns, 1)
-    block_sync()
-    kind = int(2)
-    if count_get(turns, 0) == 0:
-        kind = 0  # non-decreasing (a constant table too)
-    elif count_get(turns, 1) == 0:
-        kind = 1  # non-increasing
-    for v in range(lane, 256, bd):
-        x = lut_get(row, v)
-        t = int(0)
-        if kind == 0:
-            # ps[v]: the first index whose value is >= x (= x), in [0, v]
-            lo = int(0)
-            hi = int(v)
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if lut_get(row, mid) < x:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            t = lo
-        elif kind == 1:
-            # pe[v] + 1: the first index >= v whose value is < x
-            lo = int(v)
-            hi = int(256)
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if lut_get(row, mid) < x:
-                    hi = mid
-                else:
-                    lo = mid + 1
-            t = 255 - (lo - 1)
-        thr8[(q * 256 + v) * 4 + i] = wp.uint8(t)
-    if lane == 0:
-        fl = wp.uint8(0)
-        fg = wp.uint8(0)
-        if kind == 1:
-            fl = wp.uint8(255)
-        if kind == 2:
-            fg = wp.uint8(255)
-        flags8[q * 4 + i] = fl
-        flags8[(4 + q) * 4 + i] = fg
+def _build_frame() -> SimpleNamespace:
+    """``KERNELS[()]``: the per-frame kernels around the pixel pass, the same for every dtype and channel count."""
+
+    @wp.kernel(enable_backward=False)
+    def _begin(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64),
+               prev_lam: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32), scale: wp.float64,
+               eps: wp.float64, zero_policy: int, range_policy: int, lam: wp.array(dtype=wp.float64),
+               lut: wp.array2d(dtype=wp.uint8)):
+        """CPU, thread (m, v): lambda of map m (Eq. 55) and its table entry v (Eq. 56)."""
+        m, v = wp.tid()
+        # the first frame of a stream has no s[n-1]: lambda = scale (r = 0)
+        lm = scale
+        if state[3] != 0:
+            lm = intensity(prev_s[m], cur_s[m], scale, eps, prev_lam[m], zero_policy, range_policy)
+        lut[m, v] = map_value(v, lm)
+        if v == 0:
+            lam[m] = lm
+
+    @wp.kernel(enable_backward=False)
+    def _joint(j1: wp.array2d(dtype=wp.int32), j2: wp.array2d(dtype=wp.int32), flags: wp.array2d(dtype=wp.int32),
+               e1: wp.array2d(dtype=wp.int32), f2: wp.array2d(dtype=wp.int32)):
+        """CPU, after the bands, thread G: e1[G, t] = pixels (all bands) with green G and max(others) < t (t <= G);
+        f2[G, t] = pixels with green G and min(others) > t (t >= G), the latter only when some table is
+        non-increasing (``flags[0, NEED_MIN]``)."""
+        G = wp.tid()
+        nb = j1.shape[0]
+        nr = wp.static(JOINT_REPLICAS)
+        acc = int(0)
+        e1[G, 0] = 0
+        for x in range(G):
+            for j in range(nb):
+                for r in range(nr):
+                    acc += j1[j, r * wp.static(JOINT_BINS) + G * 256 + x]
+            e1[G, x + 1] = acc
+        if flags[0, NEED_MIN] != 0:
+            acc = int(0)
+            f2[G, 255] = 0
+            x = int(255)
+            while x > G:
+                for j in range(nb):
+                    for r in range(nr):
+                        acc += j2[j, r * wp.static(JOINT_BINS) + G * 256 + x]
+                f2[G, x - 1] = acc
+                x -= 1
+
+    @wp.kernel(enable_backward=False)
+    def _end(hist32: wp.array2d(dtype=wp.int32), histn32: wp.array2d(dtype=wp.int32),
+             flags: wp.array2d(dtype=wp.int32), e1: wp.array2d(dtype=wp.int32), f2: wp.array2d(dtype=wp.int32),
+             lut: wp.array2d(dtype=wp.uint8), lam: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64),
+             n_maps: int, green_on: int, diffs: int, state: wp.array(dtype=wp.int32), hist: wp.array2d(dtype=wp.int64),
+             histn: wp.array2d(dtype=wp.int64), map_hist: wp.array3d(dtype=wp.int64), green: wp.array(dtype=wp.int64),
+             prev_s: wp.array(dtype=wp.float64), prev_lam: wp.array(dtype=wp.float64)):
+        """CPU, after the bands, thread (m, c): the band partials summed in band order, the map histograms through
+        the tables (no pixel pass), map m's green count, the bookkeeping for the next frame."""
+        m, c = wp.tid()
+        nb = hist32.shape[0]
+        if m < n_maps:
+            map_hist_zero(map_hist, m, c)
+        nc = hist32.shape[1] // (256 * wp.static(HIST_REPLICAS))
+        for v in range(256):
+            h = int(0)
+            hn = int(0)
+            for j in range(nb):
+                for r in range(wp.static(HIST_REPLICAS)):
+                    i = (r * nc + c) * 256 + v
+                    h += hist32[j, i]
+                    hn += histn32[j, i]
+            if m < n_maps:
+                map_hist_add(map_hist, lut, m, c, v, wp.int64(h))
+            if m == 0:
+                hist[c, v] = wp.int64(h)
+                histn[c, v] = wp.int64(hn)
+        if c == 0 and m < n_maps:
+            kind = _green_kind(_table_kinds(lut, m))
+            tot = wp.int64(0)
+            if green_on == 0:
+                kind = 3  # fewer than 3 channels: no green
+            if kind == 0:
+                # strict green iff max(others) < ps[G], ps[G] the first index of G's plateau
+                ps = int(0)
+                for v in range(256):
+                    if v > 0 and lut[m, v] != lut[m, v - 1]:
+                        ps = v
+                    tot += wp.int64(e1[v, ps])
+            elif kind == 1:
+                # iff min(others) > pe[G], pe[G] the last index of G's plateau
+                pe = int(255)
+                v = int(255)
+                while v >= 0:
+                    if v < 255 and lut[m, v] != lut[m, v + 1]:
+                        pe = v
+                    tot += wp.int64(f2[v, pe])
+                    v -= 1
+            elif kind == 2:
+                for j in range(nb):
+                    tot += wp.int64(flags[j, m])
+            green[m] = tot
+        if c == 0 and m < n_maps:
+            prev_s[m] = cur_s[m]
+            if wp.isfinite(lam[m]):
+                prev_lam[m] = lam[m]
+        if m == 0 and c == 0:
+            _advance(state, diffs)
+
+    @wp.kernel(enable_backward=False)
+    def _begin_tiled(prev_s: wp.array(dtype=wp.float64), cur_s: wp.array(dtype=wp.float64),
+                     prev_lam: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32), scale: wp.float64,
+                     eps: wp.float64, zero_policy: int, range_policy: int, lam: wp.array(dtype=wp.float64),
+                     lut: wp.array2d(dtype=wp.uint8), tab8: wp.array(dtype=wp.uint8), thr8: wp.array(dtype=wp.uint8),
+                     flags8: wp.array(dtype=wp.uint8)):
+        """One block per map m: lambda, the table, and the packed bytes of map m in ``tab`` and ``thr`` (byte m % 4 of
+        word m // 4 * 256 + v) and in ``flags`` (see the module doc)."""
+        m, lane = wp.tid()
+        bd = wp.block_dim()
+        lm = scale
+        if state[3] != 0:
+            lm = intensity(prev_s[m], cur_s[m], scale, eps, prev_lam[m], zero_policy, range_policy)
+        row = wp.tile_zeros(shape=256, dtype=wp.int32, storage="shared")
+        turns = wp.tile_zeros(shape=2, dtype=wp.int32, storage="shared")
+        q = m // 4
+        i = m % 4
+        for v in range(lane, 256, bd):
+            val = map_value(v, lm)
+            lut[m, v] = val
+            tab8[(q * 256 + v) * 4 + i] = val
+            lut_set(row, v, int(val))
+        if lane == 0:
+            lam[m] = lm
+        block_sync()
+        for v in range(lane, 255, bd):
+            a = lut_get(row, v)
+            b = lut_get(row, v + 1)
+            if a > b:
+                count_inc(turns, 0)
+            if a < b:
+                count_inc(turns, 1)
+        block_sync()
+        kind = int(2)
+        if count_get(turns, 0) == 0:
+            kind = 0  # non-decreasing (a constant table too)
+        elif count_get(turns, 1) == 0:
+            kind = 1  # non-increasing
+        for v in range(lane, 256, bd):
+            x = lut_get(row, v)
+            t = int(0)
+            if kind == 0:
+                # ps[v]: the first index whose value is >= x (= x), in [0, v]
+                lo = int(0)
+                hi = int(v)
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if lut_get(row, mid) < x:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                t = lo
+            elif kind == 1:
+                # pe[v] + 1: the first index >= v whose value is < x
+                lo = int(v)
+                hi = int(256)
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if lut_get(row, mid) < x:
+                        hi = mid
+                    else:
+                        lo = mid + 1
+                t = 255 - (lo - 1)
+            thr8[(q * 256 + v) * 4 + i] = wp.uint8(t)
+        if lane == 0:
+            fl = wp.uint8(0)
+            fg = wp.uint8(0)
+            if kind == 1:
+                fl = wp.uint8(255)
+            if kind == 2:
+                fg = wp.uint8(255)
+            flags8[q * 4 + i] = fl
+            flags8[(4 + q) * 4 + i] = fg
+
+    return SimpleNamespace(begin=_begin, joint=_joint, end=_end, begin_tiled=_begin_tiled)
 
 
-@cache
-def pass_words(A, C: int, R: int, block_dim: int = BLOCK_DIM, min_blocks: int = BLOCKS_PER_SM):
-    """The CUDA pass for accumulator dtype ``A``, ``C`` channels, ``R`` histogram replicas (built once, cached).
+def _build_pass(A, C: int, R: int, block_dim: int = BLOCK_DIM, min_blocks: int = BLOCKS_PER_SM) -> SimpleNamespace:
+    """``pass_words``: the CUDA pass for accumulator dtype ``A``, ``C`` channels, ``R`` histogram replicas, in its own
+    Warp module.
 
     Launch: ``wp.launch_tiled(k, dim=[nblk], block_dim=block_dim)`` (any smaller block_dim works too, 1 on the
-    CPU); see ``FramePass._pass_inputs`` for the arguments. ``(block_dim, min_blocks)`` are the CUDA launch bounds
+    CPU); see ``FramePass`` for the arguments. ``(block_dim, min_blocks)`` are the CUDA launch bounds
     (at most 64 registers a thread for 1024 threads an SM).
     """
     NB = C * 256
-    hist = accumulator(C, 256, R)
+    hist = _hist.KERNELS[(wp.uint8, C, 256, R)].acc
     add_word, add_value = hist.add_word, hist.add_value
     U16 = A == wp.uint16
-    window_update = _SI[A]["window_update"]
+    window_update = _si.KERNELS[A].window_update
 
     @wp.func_native("t.data(wp::tile_coord(i, j)) = 0;")
     def bins_clear(t: wp.tile[wp.int32, NB, R], i: int, j: int): ...
@@ -814,7 +823,7 @@ def pass_words(A, C: int, R: int, block_dim: int = BLOCK_DIM, min_blocks: int = 
         r = lane % R
         lo = wp.int64(0)
         span = wp.int64(256)
-        cnt = vec8u()
+        cnt = VEC8U()
         block_sync()
         while w < nw:
             wn = w + stride
@@ -939,4 +948,24 @@ def pass_words(A, C: int, R: int, block_dim: int = BLOCK_DIM, min_blocks: int = 
                 _advance(state, diffs)
                 ticket[0] = 0
 
-    return kernel
+    return SimpleNamespace(pass_words=kernel)
+
+
+def _build(*key) -> SimpleNamespace:
+    """The entry of ``KERNELS[key]``, by the form of the key:
+
+    * ``KERNELS[()]``: ``begin``, ``joint``, ``end`` (CPU) and ``begin_tiled`` (CUDA), the kernels around the pixel
+      pass (at import);
+    * ``KERNELS[(A, C)]`` (A in :data:`relvis_warp.kernels.superimpose.ACC_TYPES`, C in :data:`CHANNELS`):
+      ``band``, the CPU band kernel (at import);
+    * ``KERNELS[(A, C, R, block_dim, min_blocks)]``: ``pass_words``, the CUDA pass with ``R`` histogram replicas
+      (:func:`replicas`) and launch bounds ``(block_dim, min_blocks)`` (built on first lookup).
+    """
+    if not key:
+        return _build_frame()
+    if len(key) == 2:
+        return _build_band(*key)
+    return _build_pass(*key)
+
+
+KERNELS = KernelTable(_build, keys=[(), *((A, C) for A in _si.ACC_TYPES for C in CHANNELS)])

@@ -13,8 +13,8 @@ with integer arithmetic in one of four modes chosen once per call by the wrapper
 * ``MODE_SHIFT`` - ``span == bins << shift``: the bin is ``(v - lo) >> shift``;
 * ``MODE_DIV`` - anything else: ``(v - lo) * bins // span`` in int64.
 
-GPU design (``tiled(dtype, C, bins)``, launched with ``wp.launch_tiled(dim=(frames, nblk), block_dim=BLOCK_DIM)``)
------------------------------------------------------------------------------------------------------------------
+GPU design (``KERNELS[(dtype, C, bins)].tiled``, ``wp.launch_tiled(dim=(frames, nblk), block_dim=BLOCK_DIM)``)
+-------------------------------------------------------------------------------------------------------------
 Each block privatises the histogram of its frame in a shared-memory tile of ``C * bins`` rows and
 ``R`` replica columns (int32; lane ``l`` counts into column ``l % R``, so equal neighbouring values,
 which neighbouring lanes read, hit ``R`` different banks instead of serialising on one address).
@@ -32,8 +32,8 @@ not fit the shared-memory budget: that variant adds every value with a global in
 Measured on an H100 (graph replay, memset + kernel, defaults): 12 us at 720p, 15 us at 1080p and
 36 us at 4K for 3-channel frames, random, flat or smooth content alike.
 
-CPU design (``cpu_u8(C)``, ``cpu_int(dtype, C)``)
--------------------------------------------------
+CPU design (``KERNELS[(dtype, C)].cpu``)
+----------------------------------------
 Warp's CPU backend runs a launch on one thread, thread after thread, and tile operations run with a
 single lane per block. The CPU kernels therefore take one thread per frame, which loops over a range
 of the frame and increments the int64 output with plain read-modify-writes (no two threads of a
@@ -50,11 +50,11 @@ the long runs of equal values of real frames do not serialise on one counter.
 
 Building blocks for a fused per-frame kernel
 --------------------------------------------
-``acc = accumulator(C, bins)`` returns the constants and ``wp.func`` s the tiled kernels are made of,
-so a fused kernel (launched tiled, block size ``BLOCK_DIM`` or any other) can add its frame's
+``acc = KERNELS[(wp.uint8, C, bins, R)].acc`` holds the constants and ``wp.func`` s the tiled kernels are made
+of, so a fused kernel (launched tiled, block size ``BLOCK_DIM`` or any other) can add its frame's
 histogram in the same pass that reads the pixels for other work::
 
-    acc = accumulator(3, 256)
+    acc = KERNELS[(wp.uint8, 3, 256)].acc
     NB, R, add_word, flush = acc.NB, acc.R, acc.add_word, acc.flush   # closure names the kernel can see
 
     @wp.kernel(enable_backward=False)
@@ -74,11 +74,18 @@ non-empty bin). ``bin_index`` is a plain per-thread function usable anywhere (a 
 kernel on the CPU backend should follow the CPU design above instead (one thread per frame).
 """
 
-from functools import cache
 from types import SimpleNamespace
 from typing import Any
 
 import warp as wp
+
+from . import swar as S
+from .registry import KernelTable
+
+__all__ = [
+    "BLOCK_DIM", "CHANNELS", "CPU_REPLICAS", "DTYPES", "KERNELS", "MAX_TILE_ROWS", "MODE_DIRECT", "MODE_DIV",
+    "MODE_OFFSET", "MODE_SHIFT", "PEAK_DTYPES", "PREFETCH", "TILE_BYTES", "bin_index",
+]
 
 MODE_DIRECT = 0
 MODE_OFFSET = 1
@@ -95,6 +102,10 @@ TILE_BYTES = 24 * 1024
 MAX_TILE_ROWS = TILE_BYTES // 4
 #: the integer dtypes a histogram accepts (uint8 images, and accumulators such as superimposition sums)
 DTYPES = (wp.uint8, wp.uint16, wp.uint32, wp.int32)
+#: channel counts of a frame
+CHANNELS = (1, 3, 4)
+#: the count dtypes histogram_peaks reads on the device
+PEAK_DTYPES = (wp.int32, wp.int64)
 
 
 @wp.func
@@ -120,8 +131,7 @@ def _replicas(nb: int) -> int:
     return r
 
 
-@cache
-def accumulator(C: int, bins: int, R: int | None = None) -> SimpleNamespace:
+def _accumulator(C: int, bins: int, R: int | None = None) -> SimpleNamespace:
     """The shared-memory accumulation of a ``C``-channel, ``bins``-bin histogram, as constants and ``wp.func`` s.
 
     Returns a namespace with ``C``, ``BINS``, ``NB = C * bins`` (rows), ``R`` (replica columns) and:
@@ -202,9 +212,9 @@ def accumulator(C: int, bins: int, R: int | None = None) -> SimpleNamespace:
     return SimpleNamespace(C=C, BINS=bins, NB=NB, R=R, add_word=add_word, add_value=add_value, flush=flush)
 
 
-@cache
-def tiled(dtype, C: int, bins: int, R: int | None = None, prefetch: bool = PREFETCH):
-    """The GPU histogram kernel of ``dtype`` frames with ``C`` channels and ``bins`` bins (built once, cached).
+def _build_tiled(dtype, C: int, bins: int, R: int | None, prefetch: bool) -> SimpleNamespace:
+    """``tiled``: the GPU histogram kernel of ``dtype`` frames with ``C`` channels and ``bins`` bins, and ``acc``: its
+    :func:`_accumulator` (None for a histogram too wide for shared memory).
 
     Arguments: ``img`` (frames, n) values; ``words`` (frames, nw) uint32 view of the same bytes (uint8
     only; ``nw = 0`` reads every value singly); ``mask`` (frames, n // C) uint8 (frame stride 0 to
@@ -215,7 +225,7 @@ def tiled(dtype, C: int, bins: int, R: int | None = None, prefetch: bool = PREFE
     NB = C * bins
     packed = dtype == wp.uint8
     use_tile = NB <= MAX_TILE_ROWS
-    acc = accumulator(C, bins, R) if use_tile else None
+    acc = _accumulator(C, bins, R) if use_tile else None
     name = f"_hist_tiled_{dtype.__name__}_c{C}_b{bins}" + (f"_r{acc.R}" if use_tile else "_global")
     name += "_p" if prefetch else ""
 
@@ -256,7 +266,7 @@ def tiled(dtype, C: int, bins: int, R: int | None = None, prefetch: bool = PREFE
                 add_value(h, wp.int64(img[t, e]), e, r, t, mask, has_mask, lo, span, mode, shift)
             flush(h, out, t * wp.static(NB), lane)
 
-        return kernel
+        return SimpleNamespace(tiled=kernel, acc=acc)
 
     @wp.kernel(enable_backward=False, module="unique", name=name)
     def kernel_global(img: wp.array2d(dtype=dtype), words: wp.array2d(dtype=wp.uint32), nw: int,
@@ -274,44 +284,12 @@ def tiled(dtype, C: int, bins: int, R: int | None = None, prefetch: bool = PREFE
             if bi >= 0:
                 wp.atomic_add(out, t * wp.static(NB) + (e % wp.static(C)) * wp.static(bins) + bi, wp.int64(1))
 
-    return kernel_global
+    return SimpleNamespace(tiled=kernel_global, acc=None)
 
 
 #: replicas of a CPU histogram: byte ``b`` of a word group counts into replica ``b % CPU_REPLICAS``, so runs of equal
 #: values (smooth frames) spread their increments over independent counters instead of one chain through memory
 CPU_REPLICAS = 4
-
-
-@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
-def _row_u8(a: wp.array2d(dtype=wp.uint8), t: int) -> wp.uint64:
-    """Address of row t of a 2-D uint8 array (row stride 0: every row is row 0)."""
-    ...
-
-
-@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
-def _row_u32(a: wp.array2d(dtype=wp.uint32), t: int) -> wp.uint64:
-    ...
-
-
-@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
-def _row_i64(a: wp.array2d(dtype=wp.int64), t: int) -> wp.uint64:
-    ...
-
-
-@wp.func_native("return reinterpret_cast<const wp::uint8*>(p)[i];")
-def _load_u8(p: wp.uint64, i: int) -> wp.uint8:
-    ...
-
-
-@wp.func_native("return reinterpret_cast<const wp::uint32*>(p)[i];")
-def _load_u32(p: wp.uint64, i: int) -> wp.uint32:
-    ...
-
-
-@wp.func_native("reinterpret_cast<wp::int64*>(p)[i] += 1;")
-def _inc(p: wp.uint64, i: int):
-    """Count one at int64 ``i`` of the counts at ``p`` (CPU only: a plain read-modify-write)."""
-    ...
 
 
 def _build_cpu_u8(C: int):
@@ -328,43 +306,43 @@ def _build_cpu_u8(C: int):
         # the plain read-modify-writes never race. Rows are read and counted through raw pointers hoisted out of
         # the loops: an indexed access costs a stride multiplication per byte
         t = wp.tid()
-        pw = _row_u32(words, t)
-        po = _row_i64(out, t)
+        pw = S.ptr_row_u32(words, t)
+        po = S.ptr_row_i64(out, t)
         g = g0
         if direct != 0:
             while g < g1:
                 for k in range(wp.static(G)):
-                    x = _load_u32(pw, g * wp.static(G) + k)
+                    x = S.ptr_load_u32(pw, g * wp.static(G) + k)
                     for j in range(4):
                         v = int((x >> wp.uint32(8 * j)) & wp.uint32(0xFF))
                         b = 4 * k + j  # the byte of the group: its channel and replica are constants
-                        _inc(po, (b % wp.static(R)) * nb + (b % wp.static(C)) * 256 + v)
+                        S.ptr_inc64(po, (b % wp.static(R)) * nb + (b % wp.static(C)) * 256 + v)
                 g += 1
         else:
             while g < g1:
                 for k in range(wp.static(G)):
-                    x = _load_u32(pw, g * wp.static(G) + k)
+                    x = S.ptr_load_u32(pw, g * wp.static(G) + k)
                     for j in range(4):
                         v = int((x >> wp.uint32(8 * j)) & wp.uint32(0xFF))
                         b = 4 * k + j
                         i = lut[(b % wp.static(C)) * 256 + v]
                         if i >= 0:
-                            _inc(po, (b % wp.static(R)) * nb + i)
+                            S.ptr_inc64(po, (b % wp.static(R)) * nb + i)
                 g += 1
-        pi = _row_u8(img, t)
-        pm = _row_u8(mask, t)
+        pi = S.ptr_row_u8(img, t)
+        pm = S.ptr_row_u8(mask, t)
         p = p0
         while p < p1:
             keep = True
             if has_mask != 0:
-                if _load_u8(pm, p) == wp.uint8(0):
+                if S.ptr_load_u8(pm, p) == wp.uint8(0):
                     keep = False
             if keep:
                 r = (p % wp.static(R)) * nb
                 for c in range(wp.static(C)):
-                    i = lut[c * 256 + int(_load_u8(pi, p * wp.static(C) + c))]
+                    i = lut[c * 256 + int(S.ptr_load_u8(pi, p * wp.static(C) + c))]
                     if i >= 0:
-                        _inc(po, r + i)
+                        S.ptr_inc64(po, r + i)
             p += 1
 
     return cpu_u8
@@ -407,12 +385,27 @@ def _build_peaks(dtype):
     return peaks
 
 
-CHANNELS = (1, 3, 4)
-#: CPU kernels by (Warp dtype, channels); the tiled GPU kernels come from :func:`tiled` (cached)
-CPU = {(wp.uint8, C): _build_cpu_u8(C) for C in CHANNELS}
-CPU.update({(T, C): _build_cpu_int(T, C) for T in DTYPES if T is not wp.uint8 for C in CHANNELS})
-#: histogram_peaks kernels by Warp dtype of the histogram
-PEAKS = {T: _build_peaks(T) for T in (wp.int32, wp.int64)}
-# the common frame histograms (uint8, 256 bins) are declared at import
-for _c in CHANNELS:
-    tiled(wp.uint8, _c, 256)
+def _build_cpu(dtype, C: int) -> SimpleNamespace:
+    """``cpu``: the CPU counting kernel of ``dtype`` frames with ``C`` channels (see the module doc)."""
+    return SimpleNamespace(cpu=_build_cpu_u8(C) if dtype == wp.uint8 else _build_cpu_int(dtype, C))
+
+
+def _build(dtype, C: int | None = None, bins: int | None = None, R: int | None = None,
+           prefetch: bool = PREFETCH) -> SimpleNamespace:
+    """The entry of ``KERNELS[key]``, by the form of the key:
+
+    * ``KERNELS[T]`` (T in :data:`PEAK_DTYPES`): ``peaks``, histogram_peaks' kernel for T counts (at import);
+    * ``KERNELS[(T, C)]`` (T in :data:`DTYPES`, C in :data:`CHANNELS`): ``cpu``, the CPU kernel (at import);
+    * ``KERNELS[(T, C, bins[, R[, prefetch]])]``: ``tiled``, the GPU kernel (``R`` replica columns, None: the most
+      that fit :data:`TILE_BYTES`), and ``acc``, its shared-memory accumulation (built on first lookup, each in its
+      own Warp module; the uint8 256-bin frame histograms at import).
+    """
+    if C is None:
+        return SimpleNamespace(peaks=_build_peaks(dtype))
+    if bins is None:
+        return _build_cpu(dtype, C)
+    return _build_tiled(dtype, C, bins, R, prefetch)
+
+
+KERNELS = KernelTable(_build, keys=[*PEAK_DTYPES, *((T, C) for T in DTYPES for C in CHANNELS),
+                                    *((wp.uint8, C, 256) for C in CHANNELS)])

@@ -9,9 +9,19 @@ is a function of one byte, so a sensor map is a gather through a 256-entry table
 histogram is the image's histogram pushed through that table (no pixel pass).
 """
 
+from types import SimpleNamespace
+
 import warp as wp
 
 from . import swar as S
+from .registry import KernelTable
+
+__all__ = [
+    "GATHER_BLOCK", "GATHER_BLOCKS_PER_SM", "GATHER_MAPS", "KERNELS", "NAN", "RANGE_CLIP", "RANGE_WRAP", "RANGE_ZERO",
+    "ZERO_NAN", "ZERO_PREVIOUS", "ZERO_SCALE", "block_sync", "byte_perm", "intensity", "is_green_max", "load_row_word",
+    "load_word", "lookup4", "map_hist_add", "map_hist_zero", "map_value", "store_row_word", "store_word",
+    "strict_green", "tab_get", "tab_set", "transpose4", "vcmpgtu4", "vcmpltu4",
+]
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
@@ -66,48 +76,6 @@ def map_value(v: int, lam: wp.float64) -> wp.uint8:
     t = (i_s + l) / (wp.float64(1.0) + i_s * l)
     # C round(): half away from zero (t >= 0 here), the same on every device
     return wp.uint8(wp.clamp(wp.round(wp.float64(255.0) * t), wp.float64(0.0), wp.float64(255.0)))
-
-
-@wp.kernel(enable_backward=False)
-def _intensity_sequence(samples: wp.array2d(dtype=wp.float64), scale: wp.float64, eps: wp.float64,
-                        zero_policy: int, range_policy: int, prev0: wp.array(dtype=wp.float64),
-                        out: wp.array2d(dtype=wp.float64)):
-    """lambda for every consecutive pair of an (N, A) sample sequence: one thread per axis, in order, so the
-    "previous" policy sees the lambda of the pair before."""
-    a = wp.tid()
-    prev = prev0[a]
-    for n in range(1, samples.shape[0]):
-        lam = intensity(samples[n - 1, a], samples[n, a], scale, eps, prev, zero_policy, range_policy)
-        out[n - 1, a] = lam
-        if wp.isfinite(lam):
-            prev = lam
-
-
-@wp.kernel(enable_backward=False)
-def _lut(lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8)):
-    m, v = wp.tid()
-    lut[m, v] = map_value(v, lam[m])
-
-
-@wp.kernel(enable_backward=False)
-def _gather_maps(image: wp.array(dtype=wp.uint8), lut: wp.array2d(dtype=wp.uint8), out: wp.array2d(dtype=wp.uint8),
-                 start: int, n: int, chunk: int):
-    """out[m, b] = lut[m, image[b]] for every map m: each input byte is read once, eight bytes a step."""
-    t = wp.tid()
-    b0 = start + t * chunk
-    b1 = wp.min(b0 + chunk, n)
-    nm = lut.shape[0]
-    b = b0
-    while b + 8 <= b1:
-        w = S.ld8(image, b)
-        for m in range(nm):
-            S.st8_row(out, m, b, S.lookup8(lut, m, w))
-        b += 8
-    while b < b1:
-        v = int(image[b])
-        for m in range(nm):
-            out[m, b] = lut[m, v]
-        b += 1
 
 
 # -- uint8 data as uint32 words, and byte-lane arithmetic (the CUDA kernels; each has a portable CPU form) -----
@@ -215,95 +183,164 @@ def lookup4(tab: wp.tile[wp.uint32, 1024], q: int, x: wp.uint32) -> wp.vec4ui:
                      tab_get(tab, o + int((x >> wp.uint32(16)) & m8)), tab_get(tab, o + int(x >> wp.uint32(24))))
 
 
-@wp.kernel(enable_backward=False, launch_bounds=(GATHER_BLOCK, GATHER_BLOCKS_PER_SM), grid_stride=False)
-def _gather_words(image: wp.array(dtype=wp.uint8), n: int, nw: int, lut: wp.array2d(dtype=wp.uint8), m0: int, mc: int,
-                  out: wp.array2d(dtype=wp.uint8), nblk: int):
-    """CUDA form of :func:`_gather_maps` for maps m0 .. m0 + mc - 1 (mc <= 16): a grid-stride loop over uint32 words.
-
-    The block packs the tables into shared memory first, 4 maps per word (byte i: map 4 q + i), so one shared load
-    serves 4 maps; a 4 x 4 byte transpose then gives each map's output word, written with one 32-bit store."""
-    blk, lane = wp.tid()
-    bd = wp.block_dim()
-    stride = nblk * bd
-    w = blk * bd + lane
-    # the first word is requested before the table is built: both latencies overlap
-    x = wp.uint32(0)
-    if w < nw:
-        x = load_word(image, w)
-    tab = wp.tile_zeros(shape=1024, dtype=wp.uint32, storage="shared")
-    for e in range(lane, 1024, bd):
-        q = e // 256
-        v = e % 256
-        word = wp.uint32(0)
-        for i in range(4):
-            if 4 * q + i < mc:
-                word = word | (wp.uint32(lut[m0 + 4 * q + i, v]) << wp.uint32(8 * i))
-        tab_set(tab, e, word)
-    block_sync()
-    ng = (mc + 3) // 4
-    while w < nw:
-        # the next word is requested before this one is stored: its latency hides behind the lookups
-        wn = w + stride
-        xn = wp.uint32(0)
-        if wn < nw:
-            xn = load_word(image, wn)
-        for q in range(4):
-            if q < ng:
-                t = lookup4(tab, q, x)
-                for i in range(4):
-                    if 4 * q + i < mc:
-                        store_row_word(out, m0 + 4 * q + i, w, transpose4(t[0], t[1], t[2], t[3], i))
-        x = xn
-        w = wn
-    # the bytes after the last whole word (n % 4 of them), one per thread
-    e = 4 * nw + blk * bd + lane
-    if e < n:
-        v = int(image[e])
-        for j in range(mc):
-            out[m0 + j, e] = lut[m0 + j, v]
-
-
-@wp.kernel(enable_backward=False)
-def _map_histograms(hist: wp.array2d(dtype=wp.int64), lut: wp.array2d(dtype=wp.uint8),
-                    out: wp.array3d(dtype=wp.int64)):
-    """The histogram of each map from the image histogram: out[m, c, lut[m, v]] += hist[c, v]."""
-    m, c = wp.tid()
-    for v in range(256):
-        out[m, c, v] = wp.int64(0)
-    for v in range(256):
-        w = int(lut[m, v])
-        out[m, c, w] = out[m, c, w] + hist[c, v]
+@wp.func
+def strict_green(gv: int, a: int, b: int) -> int:
+    """The strict-green test: 1 if the green value ``gv`` is strictly larger than both other colour values ``a``,
+    ``b`` (a tie does not count), else 0."""
+    if a < gv and b < gv:
+        return 1
+    return 0
 
 
 @wp.func
 def is_green_max(px: wp.array(dtype=wp.uint8), base: int, g: int, C: int) -> int:
-    """1 if channel ``g`` of the pixel at ``base`` is strictly larger than every other colour channel (alpha,
-    channel 3, does not compete)."""
-    gv = px[base + g]
-    for c in range(wp.min(C, 3)):
-        if c != g and px[base + c] >= gv:
-            return 0
-    return 1
+    """:func:`strict_green` of the pixel at ``base`` (C >= 3 channels, green at channel ``g`` < 3; alpha, channel 3,
+    does not compete)."""
+    # the two other colour channels of {0, 1, 2}
+    a = int(g == 0)
+    b = 2 - int(g == 2)
+    return strict_green(int(px[base + g]), int(px[base + a]), int(px[base + b]))
 
 
-@wp.kernel(enable_backward=False)
-def _green_count(images: wp.array(dtype=wp.uint8), npix: int, C: int, g: int, counts: wp.array(dtype=wp.int64),
-                 p_start: int, pix_chunk: int):
-    """Per image (dim 0) count pixels whose green channel is the strict maximum; rows of pixels per thread, from
-    pixel ``p_start`` (a CPU band adds into its own ``counts``)."""
-    m, t = wp.tid()
-    p0 = p_start + t * pix_chunk
-    s = wp.int64(0)
-    base0 = m * npix * C
-    for p in range(p0, wp.min(p0 + pix_chunk, npix)):
-        s += wp.int64(is_green_max(images, base0 + p * C, g, C))
-    if s > wp.int64(0):
-        wp.atomic_add(counts, m, s)
+@wp.func
+def map_hist_zero(out: wp.array3d(dtype=wp.int64), m: int, c: int):
+    """Clear map m's histogram of channel c (``out[m, c, :] = 0``)."""
+    for v in range(256):
+        out[m, c, v] = wp.int64(0)
 
 
-@wp.kernel(enable_backward=False)
-def _intensity_pairs(sp: wp.array(dtype=wp.float64), sc: wp.array(dtype=wp.float64), prev: wp.array(dtype=wp.float64),
-                     scale: wp.float64, eps: wp.float64, zero_policy: int, range_policy: int,
-                     out: wp.array(dtype=wp.float64)):
-    i = wp.tid()
-    out[i] = intensity(sp[i], sc[i], scale, eps, prev[i], zero_policy, range_policy)
+@wp.func
+def map_hist_add(out: wp.array3d(dtype=wp.int64), lut: wp.array2d(dtype=wp.uint8), m: int, c: int, v: int,
+                 count: wp.int64):
+    """Add ``count`` pixels of value v in channel c to map m's histogram: a map value is a function of the byte alone
+    (Eq. 56), so they all land in bin ``lut[m, v]`` (a map's histogram needs no pass over its pixels)."""
+    w = int(lut[m, v])
+    out[m, c, w] = out[m, c, w] + count
+
+
+def _build():
+    """``KERNELS[()]``: every kernel of the module (none depends on a dtype)."""
+
+    @wp.kernel(enable_backward=False)
+    def _intensity_sequence(samples: wp.array2d(dtype=wp.float64), scale: wp.float64, eps: wp.float64,
+                            zero_policy: int, range_policy: int, prev0: wp.array(dtype=wp.float64),
+                            out: wp.array2d(dtype=wp.float64)):
+        """lambda for every consecutive pair of an (N, A) sample sequence: one thread per axis, in order, so the
+        "previous" policy sees the lambda of the pair before."""
+        a = wp.tid()
+        prev = prev0[a]
+        for n in range(1, samples.shape[0]):
+            lam = intensity(samples[n - 1, a], samples[n, a], scale, eps, prev, zero_policy, range_policy)
+            out[n - 1, a] = lam
+            if wp.isfinite(lam):
+                prev = lam
+
+    @wp.kernel(enable_backward=False)
+    def _intensity_pairs(sp: wp.array(dtype=wp.float64), sc: wp.array(dtype=wp.float64),
+                         prev: wp.array(dtype=wp.float64), scale: wp.float64, eps: wp.float64, zero_policy: int,
+                         range_policy: int, out: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        out[i] = intensity(sp[i], sc[i], scale, eps, prev[i], zero_policy, range_policy)
+
+    @wp.kernel(enable_backward=False)
+    def _lut(lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8)):
+        m, v = wp.tid()
+        lut[m, v] = map_value(v, lam[m])
+
+    @wp.kernel(enable_backward=False)
+    def _gather_maps(image: wp.array(dtype=wp.uint8), lut: wp.array2d(dtype=wp.uint8),
+                     out: wp.array2d(dtype=wp.uint8), start: int, n: int, chunk: int):
+        """out[m, b] = lut[m, image[b]] for every map m: each input byte is read once, eight bytes a step."""
+        t = wp.tid()
+        b0 = start + t * chunk
+        b1 = wp.min(b0 + chunk, n)
+        nm = lut.shape[0]
+        b = b0
+        while b + 8 <= b1:
+            w = S.ld8(image, b)
+            for m in range(nm):
+                S.st8_row(out, m, b, S.lookup8(lut, m, w))
+            b += 8
+        while b < b1:
+            v = int(image[b])
+            for m in range(nm):
+                out[m, b] = lut[m, v]
+            b += 1
+
+    @wp.kernel(enable_backward=False, launch_bounds=(GATHER_BLOCK, GATHER_BLOCKS_PER_SM), grid_stride=False)
+    def _gather_words(image: wp.array(dtype=wp.uint8), n: int, nw: int, lut: wp.array2d(dtype=wp.uint8), m0: int,
+                      mc: int, out: wp.array2d(dtype=wp.uint8), nblk: int):
+        """CUDA form of ``gather_maps`` for maps m0 .. m0 + mc - 1 (mc <= 16): a grid-stride loop over uint32 words.
+
+        The block packs the tables into shared memory first, 4 maps per word (byte i: map 4 q + i), so one shared
+        load serves 4 maps; a 4 x 4 byte transpose then gives each map's output word, written with one 32-bit
+        store."""
+        blk, lane = wp.tid()
+        bd = wp.block_dim()
+        stride = nblk * bd
+        w = blk * bd + lane
+        # the first word is requested before the table is built: both latencies overlap
+        x = wp.uint32(0)
+        if w < nw:
+            x = load_word(image, w)
+        tab = wp.tile_zeros(shape=1024, dtype=wp.uint32, storage="shared")
+        for e in range(lane, 1024, bd):
+            q = e // 256
+            v = e % 256
+            word = wp.uint32(0)
+            for i in range(4):
+                if 4 * q + i < mc:
+                    word = word | (wp.uint32(lut[m0 + 4 * q + i, v]) << wp.uint32(8 * i))
+            tab_set(tab, e, word)
+        block_sync()
+        ng = (mc + 3) // 4
+        while w < nw:
+            # the next word is requested before this one is stored: its latency hides behind the lookups
+            wn = w + stride
+            xn = wp.uint32(0)
+            if wn < nw:
+                xn = load_word(image, wn)
+            for q in range(4):
+                if q < ng:
+                    t = lookup4(tab, q, x)
+                    for i in range(4):
+                        if 4 * q + i < mc:
+                            store_row_word(out, m0 + 4 * q + i, w, transpose4(t[0], t[1], t[2], t[3], i))
+            x = xn
+            w = wn
+        # the bytes after the last whole word (n % 4 of them), one per thread
+        e = 4 * nw + blk * bd + lane
+        if e < n:
+            v = int(image[e])
+            for j in range(mc):
+                out[m0 + j, e] = lut[m0 + j, v]
+
+    @wp.kernel(enable_backward=False)
+    def _map_histograms(hist: wp.array2d(dtype=wp.int64), lut: wp.array2d(dtype=wp.uint8),
+                        out: wp.array3d(dtype=wp.int64)):
+        """The histogram of each map from the image histogram: out[m, c, lut[m, v]] += hist[c, v]."""
+        m, c = wp.tid()
+        map_hist_zero(out, m, c)
+        for v in range(256):
+            map_hist_add(out, lut, m, c, v, hist[c, v])
+
+    @wp.kernel(enable_backward=False)
+    def _green_count(images: wp.array(dtype=wp.uint8), npix: int, C: int, g: int, counts: wp.array(dtype=wp.int64),
+                     p_start: int, pix_chunk: int):
+        """Per image (dim 0) count pixels whose green channel is the strict maximum; rows of pixels per thread,
+        from pixel ``p_start`` (a CPU band adds into its own ``counts``)."""
+        m, t = wp.tid()
+        p0 = p_start + t * pix_chunk
+        s = wp.int64(0)
+        base0 = m * npix * C
+        for p in range(p0, wp.min(p0 + pix_chunk, npix)):
+            s += wp.int64(is_green_max(images, base0 + p * C, g, C))
+        if s > wp.int64(0):
+            wp.atomic_add(counts, m, s)
+
+    return SimpleNamespace(intensity_sequence=_intensity_sequence, intensity_pairs=_intensity_pairs, lut=_lut,
+                           gather_maps=_gather_maps, gather_words=_gather_words, map_histograms=_map_histograms,
+                           green_count=_green_count)
+
+
+KERNELS = KernelTable(_build, keys=[()])

@@ -12,9 +12,14 @@ plus the previous frame, so the oldest difference leaves the sum exactly. Its pe
 on the device (``state``), so an update is a fixed sequence of launches that a CUDA graph can replay.
 """
 
+from types import SimpleNamespace
+
 import warp as wp
 
 from . import swar as S
+from .registry import KernelTable
+
+__all__ = ["ACC_TYPES", "KERNELS", "STATE_SIZE", "VEC4UL", "absdiff", "magic16", "mean16", "mean32", "window_advance"]
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})
@@ -25,7 +30,7 @@ ACC_TYPES = (wp.uint16, wp.uint32)
 STATE_SIZE = 3
 
 
-vec4ul = wp.types.vector(4, wp.uint64)
+VEC4UL = wp.types.vector(4, wp.uint64)
 
 
 @wp.func
@@ -51,7 +56,27 @@ def absdiff(a: wp.uint8, b: wp.uint8) -> wp.uint8:
     return wp.max(a, b) - wp.min(a, b)
 
 
-def _build(A):
+@wp.func
+def window_advance(state: wp.array(dtype=wp.int32), diffs: int):
+    """After a frame: count it and pick the next frame's ring slot (diffs = k - 1 ring entries); the window
+    bookkeeping of every sliding-window kernel (``state[0:3]``, see :data:`STATE_SIZE`)."""
+    seen = state[0] + 1
+    state[0] = seen
+    # the next frame adds difference number `seen` (1-based); its slot and whether it evicts one
+    d = seen - 1
+    if diffs > 0:
+        state[1] = d % diffs
+        state[2] = int(d >= diffs)
+    else:
+        state[1] = 0
+        state[2] = 0
+
+
+def _build(A=None):
+    """``KERNELS[A]`` (A in :data:`ACC_TYPES`): the stack and window kernels and their ``wp.func`` s for accumulator
+    dtype A; ``KERNELS[()]``: the window's dtype-free bookkeeping kernels (``window_advance``, ``window_reset``)."""
+    if A is None:
+        return _build_bookkeeping()
     sfx = A.__name__
 
     @wp.kernel(enable_backward=False, name=f"_stack_sum_{sfx}")
@@ -107,7 +132,7 @@ def _build(A):
 
     @wp.func
     def window_word(cw: wp.uint64, b: int, first: int, slot: int, full: int, prev: wp.array(dtype=wp.uint8),
-                    ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A)) -> vec4ul:
+                    ring: wp.array2d(dtype=wp.uint8), acc: wp.array(dtype=A)) -> VEC4UL:
         """:func:`window_update` of bytes b .. b + 7 (frame word ``cw``) with byte lanes (kernels/swar.py);
         returns N's new lanes: four uint16 in words 0-1 (A = uint16) or two uint32 in words 0-3 (A = uint32)."""
         old = wp.uint64(0)
@@ -129,7 +154,7 @@ def _build(A):
                     old = S.ld8_row(ring, slot, b)
                 S.st8_row(ring, slot, b, d)
         # acc - old + d never leaves a lane (old is part of acc, N_k fits A): word arithmetic is exact per lane
-        n = vec4ul()
+        n = VEC4UL()
         if wp.static(U16):
             lo = wp.uint64(0)
             hi = wp.uint64(0)
@@ -163,7 +188,7 @@ def _build(A):
         return n
 
     @wp.func
-    def display_word(n: vec4ul, mode: int, denom: A, half: wp.uint32, magic: wp.uint64) -> wp.uint64:
+    def display_word(n: VEC4UL, mode: int, denom: A, half: wp.uint32, magic: wp.uint64) -> wp.uint64:
         """:func:`display_value` of the eight lanes of :func:`window_word`'s result, as one word of bytes."""
         vw = wp.uint64(0)
         if wp.static(U16):
@@ -218,7 +243,7 @@ def _build(A):
         b1 = wp.min(b0 + chunk, n)
         b = b0
         while b + 8 <= b1:
-            w = vec4ul()
+            w = VEC4UL()
             if wp.static(U16):
                 w[0] = S.ld16(acc, b)
                 w[1] = S.ld16(acc, b + 4)
@@ -231,33 +256,25 @@ def _build(A):
             out[b] = display_value(acc[b], mode, denom)
             b += 1
 
-    return _stack_sum, _stack_cumsum, _window_step, _display, window_update, display_value, window_word, display_word
+    return SimpleNamespace(stack_sum=_stack_sum, stack_cumsum=_stack_cumsum, window_step=_window_step, display=_display,
+                           window_update=window_update, display_value=display_value, window_word=window_word,
+                           display_word=display_word)
 
 
-KERNELS = {}
-for _A in ACC_TYPES:
-    _s, _c, _w, _d, _wu, _dv, _ww, _dw = _build(_A)
-    KERNELS[_A] = dict(stack_sum=_s, stack_cumsum=_c, window_step=_w, display=_d, window_update=_wu,
-                       display_value=_dv, window_word=_ww, display_word=_dw)
+def _build_bookkeeping():
+    @wp.kernel(enable_backward=False)
+    def _window_advance(state: wp.array(dtype=wp.int32), diffs: int):
+        """After a frame: count it and pick the next frame's ring slot (diffs = k - 1 ring entries)."""
+        window_advance(state, diffs)
 
-
-@wp.kernel(enable_backward=False)
-def _window_advance(state: wp.array(dtype=wp.int32), diffs: int):
-    """After a frame: count it and pick the next frame's ring slot (diffs = k - 1 ring entries)."""
-    seen = state[0] + 1
-    state[0] = seen
-    # the next frame adds difference number `seen` (1-based); its slot and whether it evicts one
-    d = seen - 1
-    if diffs > 0:
-        state[1] = d % diffs
-        state[2] = int(d >= diffs)
-    else:
+    @wp.kernel(enable_backward=False)
+    def _window_reset(state: wp.array(dtype=wp.int32)):
+        state[0] = 0
         state[1] = 0
         state[2] = 0
 
+    return SimpleNamespace(window_advance=_window_advance, window_reset=_window_reset)
 
-@wp.kernel(enable_backward=False)
-def _window_reset(state: wp.array(dtype=wp.int32)):
-    state[0] = 0
-    state[1] = 0
-    state[2] = 0
+
+#: ``KERNELS[A]`` for each accumulator dtype, ``KERNELS[()]`` the bookkeeping (see :func:`_build`)
+KERNELS = KernelTable(_build, keys=[(), *ACC_TYPES])

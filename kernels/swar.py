@@ -4,12 +4,21 @@ Warp's CPU backend compiles each kernel to scalar C++: a loop over bytes costs t
 arithmetic with strides, widening). These helpers let a CPU row kernel work on eight bytes at once with plain
 64-bit integer operations, exactly (every lane is computed as its scalar form would be; no lane carries into the
 next). Loads and stores take a byte or element offset into a contiguous array and need no alignment (memcpy on the
-CPU; the CUDA form assembles bytes, so these also compile, slower, for a module that also runs on CUDA).
+CPU; the CUDA form assembles bytes, so these also compile, slower, for a module that also runs on CUDA). The raw
+accessors of the kernel modules live here too: single bytes and words without stride arithmetic, and row addresses
+hoisted out of a CPU kernel's loops.
 
 Lane i of a word is bits ``[8 i, 8 i + 8)`` (byte i in memory order: little endian, as every Warp target is).
 """
 
 import warp as wp
+
+__all__ = [
+    "absdiff8", "byte_at", "byte_at_row", "inc", "lane8", "lane16", "lane32", "ld8", "ld8_row", "ld16", "ld32",
+    "lookup8", "narrow16", "narrow32", "ptr_inc64", "ptr_load_u8", "ptr_load_u32", "ptr_row_i64", "ptr_row_u8",
+    "ptr_row_u32", "sat16", "sat32", "set_word", "st8", "st8_row", "st16", "st32", "widen16", "widen32", "word_at",
+    "zero32", "zero_bytes",
+]
 
 # -- raw loads and stores (contiguous arrays; offsets in elements of the array's dtype) --------------------------
 
@@ -97,6 +106,69 @@ def byte_at_row(a: wp.array2d(dtype=wp.uint8), r: int, i: int) -> int:
 @wp.func_native("reinterpret_cast<int*>(a.data)[i] += 1;")
 def inc(a: wp.array(dtype=wp.int32), i: int):
     """``a[i] += 1`` of a contiguous int32 array (a plain increment: the array belongs to one CPU thread)."""
+    ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint64*>(a.data)[i];")
+def word_at(a: wp.array(dtype=wp.uint64), i: int) -> wp.uint64:
+    """``a[i]`` (contiguous)."""
+    ...
+
+
+@wp.func_native("reinterpret_cast<wp::uint64*>(a.data)[i] = v;")
+def set_word(a: wp.array(dtype=wp.uint64), i: int, v: wp.uint64):
+    """``a[i] = v`` (contiguous)."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+for (int j = 0; j < n; ++j) reinterpret_cast<unsigned char*>(a.data)[i + j] = 0;
+#else
+if (n > 0) __builtin_memset(reinterpret_cast<unsigned char*>(a.data) + i, 0, (size_t)n);
+#endif
+""")
+def zero_bytes(a: wp.array(dtype=wp.uint8), i: int, n: int):
+    """``a[i : i + n] = 0`` (contiguous)."""
+    ...
+
+
+# -- raw rows: a row's address hoisted out of a loop, then loads and increments through it (no stride
+# multiplication per element; CPU kernels whose rows are 2-D array rows)
+
+@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
+def ptr_row_u8(a: wp.array2d(dtype=wp.uint8), t: int) -> wp.uint64:
+    """Address of row t of a 2-D uint8 array (row stride 0: every row is row 0)."""
+    ...
+
+
+@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
+def ptr_row_u32(a: wp.array2d(dtype=wp.uint32), t: int) -> wp.uint64:
+    """Address of row t of a 2-D uint32 array."""
+    ...
+
+
+@wp.func_native("return (wp::uint64)((const char*)a.data + (wp::int64)t * a.strides[0]);")
+def ptr_row_i64(a: wp.array2d(dtype=wp.int64), t: int) -> wp.uint64:
+    """Address of row t of a 2-D int64 array."""
+    ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint8*>(p)[i];")
+def ptr_load_u8(p: wp.uint64, i: int) -> wp.uint8:
+    """Byte ``i`` of the row at address ``p``."""
+    ...
+
+
+@wp.func_native("return reinterpret_cast<const wp::uint32*>(p)[i];")
+def ptr_load_u32(p: wp.uint64, i: int) -> wp.uint32:
+    """uint32 ``i`` of the row at address ``p``."""
+    ...
+
+
+@wp.func_native("reinterpret_cast<wp::int64*>(p)[i] += 1;")
+def ptr_inc64(p: wp.uint64, i: int):
+    """Count one at int64 ``i`` of the counts at ``p`` (CPU only: a plain read-modify-write)."""
     ...
 
 
