@@ -2,7 +2,10 @@
 
 Images are ``(H, W, C)`` uint8 with C in {1, 3, 4} (stacks ``(T, H, W, C)``), channel order as given
 (OpenCV's BGR stays BGR). Inputs are NumPy, ``wp.array`` or torch/DLPack arrays; results come back in the
-input's kind on its device (see ``relvis_warp._arrays``). Non-contiguous inputs work through one copy.
+kind of the first array argument, on its device (see ``relvis_warp._arrays``), and every function that returns an
+array takes ``out=``. Non-contiguous inputs work through one copy. :func:`green_ratio` is a host summary (a float,
+or NumPy for a stack). :class:`Superimposer` and :class:`FramePass` keep their state on the device and hand out
+views of it.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import numpy as np
 import warp as wp
 
 from . import parallel
-from ._arrays import Image, get_device, read_arg, row_launch, to_numpy
+from ._arrays import Call, Image, get_device, read_arg, row_launch, to_numpy
 from .kernels import frame_pass as _fp
 from .kernels import sensor_map as _sm
 from .kernels import superimpose as _si
@@ -24,7 +27,17 @@ RANGE_POLICIES = {"zero": _sm.RANGE_ZERO, "clip": _sm.RANGE_CLIP, "wrap": _sm.RA
 
 
 def accumulator_dtype(k: int) -> np.dtype:
-    """uint16 holds k - 1 differences of 255 exactly up to k = 258; uint32 beyond (CONVENTIONS.md)."""
+    """The dtype of N_k: uint16 holds k - 1 differences of 255 exactly up to k = 258; uint32 beyond (CONVENTIONS.md).
+
+    Args:
+        k: frames superimposed (an int; not validated here).
+
+    Returns:
+        ``np.dtype(np.uint16)`` for k <= 258, else ``np.dtype(np.uint32)``.
+
+    Raises:
+        Nothing beyond Python's own errors for a ``k`` that does not compare with an int.
+    """
     return np.dtype(np.uint16) if k <= 258 else np.dtype(np.uint32)
 
 
@@ -40,11 +53,19 @@ def superimpose(frames, k: int | None = None, *, cumulative: bool = False, out=N
     """N_k of Eq. 48 over the first ``k`` frames of a stack: the sum of the k - 1 absolute differences.
 
     Args:
-        frames: ``(T, H, W, C)`` uint8.
+        frames: ``(T, H, W, C)`` uint8, C in {1, 3, 4}.
         k: frames to superimpose, 1 <= k <= T (default T); N_1 = 0.
         cumulative: return every N_1 .. N_T as ``(T, H, W, C)`` instead.
+        out: optional output of the result's shape and dtype (on the launch device, contiguous).
+        device: the launch device (default: the frames' device, else :func:`relvis_warp.default_device`).
+
     Returns:
-        ``(H, W, C)`` (or ``(T, H, W, C)``) integers: uint16 for k <= 258, uint32 beyond; exact.
+        ``(H, W, C)`` (or ``(T, H, W, C)``) integers: uint16 for k <= 258 (``cumulative``: T <= 258), uint32 beyond;
+        exact. In the kind of ``frames`` (``out`` itself when given).
+
+    Raises:
+        TypeError: ``frames`` not uint8, ``k`` not an integer, ``out`` of another dtype.
+        ValueError: a shape other than ``(T, H, W, C)``, ``k < 1`` or ``k > T``, ``out`` of another shape or device.
     """
     img = Image("frames", frames, device=device, ndims=(4,))
     T = img.shape[0]
@@ -57,12 +78,12 @@ def superimpose(frames, k: int | None = None, *, cumulative: bool = False, out=N
     if cumulative:
         acc = accumulator_dtype(T)
         out, ret = img.empty((T,) + img.shape[1:], acc, out)
-        row_launch(_si.KERNELS[wp.dtype_from_numpy(acc)]["stack_cumsum"], n, row, [stack, out.reshape((T, n))],
+        row_launch(_si.KERNELS[wp.dtype_from_numpy(acc)].stack_cumsum, n, row, [stack, out.reshape((T, n))],
                    img.device)
         return ret()
     acc = accumulator_dtype(k)
     out, ret = img.empty(img.shape[1:], acc, out)
-    row_launch(_si.KERNELS[wp.dtype_from_numpy(acc)]["stack_sum"], n, row, [stack, k, out], img.device)
+    row_launch(_si.KERNELS[wp.dtype_from_numpy(acc)].stack_sum, n, row, [stack, k, out], img.device)
     return ret()
 
 
@@ -78,6 +99,10 @@ class Superimposer:
         k: window length in frames (k - 1 differences), >= 1.
         device: where the state lives (default :func:`relvis_warp.default_device`).
         dtype: accumulator dtype (default :func:`accumulator_dtype` (k)); must hold 255 (k - 1).
+
+    Raises:
+        TypeError: ``k`` not an integer, ``dtype`` not uint16 or uint32.
+        ValueError: a bad ``shape``, ``k < 1``, a ``dtype`` too narrow for the window, an unknown ``device``.
     """
 
     def __init__(self, shape, k: int, device=None, dtype=None):
@@ -96,6 +121,7 @@ class Superimposer:
         self._row = shape[1] * shape[2]
         self._wdt = wp.dtype_from_numpy(self.dtype)
         self._kern = _si.KERNELS[self._wdt]
+        self._bookkeeping = _si.KERNELS[()]
         d = self.device
         self.state = wp.zeros(_si.STATE_SIZE, dtype=wp.int32, device=d)
         self.prev = wp.zeros(self.n, dtype=wp.uint8, device=d)
@@ -105,18 +131,38 @@ class Superimposer:
         self._view = wp.empty(self.n, dtype=wp.uint8, device=d)
 
     def reset(self) -> None:
-        """Forget every frame (graph-safe: one launch)."""
-        wp.launch(_si._window_reset, dim=1, inputs=[self.state], device=self.device)
+        """Forget every frame (graph-safe: one launch).
+
+        Returns:
+            None.
+
+        Raises:
+            Nothing beyond Warp's launch errors.
+        """
+        wp.launch(self._bookkeeping.window_reset, dim=1, inputs=[self.state], device=self.device)
 
     def _frame_array(self, frame) -> wp.array:
         return _stream_frame(frame, self.shape, self.n, self.device, self._frame)
 
     def update(self, frame) -> wp.array:
-        """Add one frame ``(H, W, C)`` uint8; returns the accumulator N (a flat device array, see :attr:`N`)."""
+        """Add one frame to the window.
+
+        Args:
+            frame: ``(H, W, C)`` uint8 of the stream's shape: a contiguous device array is read in place, a NumPy
+                frame is wrapped (CPU) or copied into a preallocated staging buffer; anything else is validated and
+                copied.
+
+        Returns:
+            The accumulator N, a flat ``(H * W * C,)`` uint16/uint32 device array (the state itself; see :attr:`N`).
+
+        Raises:
+            TypeError: a frame of another dtype.
+            ValueError: a frame of another shape.
+        """
         f = self._frame_array(frame)
-        row_launch(self._kern["window_step"], self.n, self._row, [f, self.state, self.prev, self.ring, self.acc],
+        row_launch(self._kern.window_step, self.n, self._row, [f, self.state, self.prev, self.ring, self.acc],
                    self.device)
-        wp.launch(_si._window_advance, dim=1, inputs=[self.state, self.k - 1], device=self.device)
+        wp.launch(self._bookkeeping.window_advance, dim=1, inputs=[self.state, self.k - 1], device=self.device)
         return self.acc
 
     @property
@@ -130,11 +176,21 @@ class Superimposer:
         return int(self.state.numpy()[0])
 
     def display(self, mode: str = "saturate") -> wp.array:
-        """A uint8 view of N: ``"saturate"`` clips at 255, ``"mean"`` divides by the window's k - 1 differences
-        (rounded half up), i.e. the mean absolute difference. Returns a ``(H, W, C)`` device array."""
+        """A uint8 view of N.
+
+        Args:
+            mode: ``"saturate"`` clips at 255, ``"mean"`` divides by the window's k - 1 differences (rounded half
+                up), i.e. the mean absolute difference.
+
+        Returns:
+            ``(H, W, C)`` uint8 device array (a buffer of the object, rewritten by the next call).
+
+        Raises:
+            ValueError: an unknown ``mode``.
+        """
         if mode not in DISPLAY_MODES:
             raise ValueError(f"mode: expected one of {DISPLAY_MODES}, got {mode!r}")
-        row_launch(self._kern["display"], self.n, self._row,
+        row_launch(self._kern.display, self.n, self._row,
                    [self.acc, DISPLAY_MODES.index(mode), *_display_args(self.k, self._wdt), self._view], self.device)
         return self._view.reshape(self.shape)
 
@@ -167,14 +223,29 @@ def _display_args(k: int, wdt) -> tuple:
 
 
 def display(N, k: int, mode: str = "saturate", *, out=None, device=None):
-    """A uint8 view of an accumulator N_k (``(..., C)`` uint16/uint32): ``"saturate"`` or ``"mean"`` (N / (k-1))."""
+    """A uint8 view of an accumulator N_k: ``"saturate"`` (min(N, 255)) or ``"mean"`` (N / (k - 1), rounded half up).
+
+    Args:
+        N: ``(H, W, C)`` or ``(T, H, W, C)`` uint16/uint32 (e.g. :func:`superimpose`'s result).
+        k: the frames N was summed over (k - 1 differences), >= 1.
+        mode: ``"saturate"`` or ``"mean"``.
+        out: optional uint8 output of N's shape (on the launch device, contiguous).
+        device: the launch device (default: N's device, else :func:`relvis_warp.default_device`).
+
+    Returns:
+        uint8 of N's shape, in the kind of ``N`` (``out`` itself when given).
+
+    Raises:
+        TypeError: N not uint16/uint32, ``k`` not an integer, ``out`` of another dtype.
+        ValueError: an unknown ``mode``, ``k < 1``, a bad shape, ``out`` of another shape or device.
+    """
     if mode not in DISPLAY_MODES:
         raise ValueError(f"mode: expected one of {DISPLAY_MODES}, got {mode!r}")
     k = _check_k(k)
     img = Image("N", N, device=device, ndims=(3, 4), channels=(), dtypes=(np.uint16, np.uint32))
     out, ret = img.empty(img.shape, np.uint8, out)
     wdt = wp.dtype_from_numpy(img.dtype)
-    row_launch(_si.KERNELS[wdt]["display"], img.size, img.shape[-2] * img.shape[-1],
+    row_launch(_si.KERNELS[wdt].display, img.size, img.shape[-2] * img.shape[-1],
                [img.flat, DISPLAY_MODES.index(mode), *_display_args(k, wdt), out], img.device)
     return ret()
 
@@ -206,21 +277,32 @@ def _samples(name, value) -> np.ndarray:
 
 
 def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous", out_of_range: str = "zero",
-                     previous=None, eps: float = 1e-12, device=None) -> np.ndarray:
+                     previous=None, eps: float = 1e-12, out=None, device=None):
     """Eq. 55: lambda per sensor axis from the samples at frames n-1 and n.
 
     ``lambda = scale * (1 - (s[n-1] - s[n]) / (s[n-1] + s[n]))`` with ``scale = 128 / delta``.
 
     Args:
-        prev, cur: samples ``(..., A)`` (any SI unit; the ratio is unitless), finite.
-        delta: the paper's working-range parameter (default 128: scale 1).
+        prev: the samples at frame n-1, ``(..., A)`` (any SI unit; the ratio is unitless), finite.
+        cur: the samples at frame n, broadcasting with ``prev``, finite.
+        delta: the paper's working-range parameter (default 128: scale 1), positive.
         zero: when ``|s[n-1] + s[n]| < eps``: ``"previous"`` (``previous`` if given and finite, else scale),
             ``"scale"`` or ``"nan"``.
         out_of_range: lambda outside [0, 255]: ``"zero"`` (the paper), ``"clip"`` or ``"wrap"`` (mod 256, so into
             [0, 256); the table of Eq. 56 clamps its output to 255).
         previous: the previous frame's lambda ``(..., A)`` for the ``"previous"`` policy.
+        eps: the zero-denominator threshold.
+        out: optional float64 output of the broadcast shape (on the launch device, contiguous).
+        device: the launch device (default: ``prev``'s device, else :func:`relvis_warp.default_device`).
+
     Returns:
-        lambda, float64 NumPy ``(..., A)``.
+        lambda, float64 of the broadcast shape of ``prev`` and ``cur``, in the kind of ``prev`` (NumPy for NumPy or
+        Python input; ``out`` itself when given). The samples are read on the host (a sync for device samples).
+
+    Raises:
+        TypeError: samples that are not numbers, ``out`` of another dtype.
+        ValueError: non-finite samples, shapes that do not broadcast, a bad ``delta``, an unknown policy, ``out``
+            of another shape or device.
     """
     scale = _scale(delta)
     zp = _policy(zero, ZERO_POLICIES, "zero")
@@ -231,20 +313,36 @@ def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous",
     except ValueError:
         raise ValueError(f"prev {sp.shape} and cur {sc.shape} do not broadcast") from None
     pv = np.full(shape, np.nan) if previous is None else np.broadcast_to(to_numpy(previous).astype(np.float64), shape)
-    dev = get_device(device)
-    arrs = [wp.array(np.ascontiguousarray(np.broadcast_to(a, shape)).ravel(), dtype=wp.float64, device=dev)
-            for a in (sp, sc, pv)]
-    out = wp.empty(int(np.prod(shape)), dtype=wp.float64, device=dev)
-    if out.size:
-        wp.launch(_sm._intensity_pairs, dim=out.size, inputs=[*arrs, scale, eps, zp, rp, out], device=dev)
-    return out.numpy().reshape(shape)
+    call = Call(device, {"prev": (prev, ())}, allow_int=("prev",))  # the result's kind and device are prev's
+    res = call.output((), dtype=np.float64, out=out, batch=shape)
+    dev, n = call.device, int(np.prod(shape))
+    if n:
+        arrs = [wp.array(np.ascontiguousarray(np.broadcast_to(a, shape)).ravel(), dtype=wp.float64, device=dev)
+                for a in (sp, sc, pv)]
+        wp.launch(_sm.KERNELS[()].intensity_pairs, dim=n, inputs=[*arrs, scale, eps, zp, rp, res.dev.reshape((n,))],
+                  device=dev)
+    return res.result()
 
 
 def sensor_intensities(samples, delta: float = 128.0, *, zero: str = "previous", out_of_range: str = "zero",
-                       eps: float = 1e-12, device=None) -> np.ndarray:
-    """Eq. 55 along a sequence: lambda for each consecutive pair of ``samples`` ``(N, A)`` -> ``(N - 1, A)``.
+                       eps: float = 1e-12, out=None, device=None):
+    """Eq. 55 along a sequence: lambda for each consecutive pair of ``samples``.
 
     The ``"previous"`` policy carries the last finite lambda of each axis along the sequence (scale at the start).
+
+    Args:
+        samples: ``(N, A)`` samples (N frames, A axes), finite.
+        delta, zero, out_of_range, eps: as :func:`sensor_intensity`.
+        out: optional float64 ``(N - 1, A)`` output (on the launch device, contiguous).
+        device: the launch device (default: the samples' device, else :func:`relvis_warp.default_device`).
+
+    Returns:
+        lambda ``(N - 1, A)`` float64 (``(0, A)`` for N < 2), in the kind of ``samples`` (``out`` when given).
+
+    Raises:
+        TypeError: samples that are not numbers, ``out`` of another dtype.
+        ValueError: a shape other than ``(N, A)``, non-finite samples, a bad ``delta``, an unknown policy, ``out``
+            of another shape or device.
     """
     s = _samples("samples", samples)
     if s.ndim != 2:
@@ -252,44 +350,117 @@ def sensor_intensities(samples, delta: float = 128.0, *, zero: str = "previous",
     scale = _scale(delta)
     zp = _policy(zero, ZERO_POLICIES, "zero")
     rp = _policy(out_of_range, RANGE_POLICIES, "out_of_range")
-    dev = get_device(device)
     n, a = s.shape
-    out = wp.empty((max(n - 1, 0), a), dtype=wp.float64, device=dev)
+    call = Call(device, {"samples": (samples, ())}, allow_int=("samples",))
+    res = call.output((), dtype=np.float64, out=out, batch=(max(n - 1, 0), a))
+    dev = call.device
     if n >= 2 and a:
-        wp.launch(_sm._intensity_sequence, dim=a,
+        wp.launch(_sm.KERNELS[()].intensity_sequence, dim=a,
                   inputs=[wp.array(np.ascontiguousarray(s), dtype=wp.float64, device=dev), scale, eps, zp, rp,
-                          wp.full(a, np.nan, dtype=wp.float64, device=dev), out], device=dev)
-    return out.numpy()
+                          wp.full(a, np.nan, dtype=wp.float64, device=dev), res.dev.reshape((n - 1, a))], device=dev)
+    return res.result()
 
 
-def sensor_lut(lam, *, device=None):
-    """The Eq. 56 table of each lambda: ``(M,)`` -> ``(M, 256)`` uint8, row m mapping a byte to its map value."""
-    lam = np.atleast_1d(to_numpy(lam).astype(np.float64))
-    if lam.ndim != 1:
-        raise ValueError(f"lam: expected shape (M,), got {lam.shape}")
-    dev = get_device(device)
-    lut = wp.empty((lam.size, 256), dtype=wp.uint8, device=dev)
+def _lambdas(lam) -> np.ndarray:
+    """lambda per map as a host ``(M,)`` float64 array (a scalar is one map)."""
+    host = np.atleast_1d(to_numpy(lam).astype(np.float64))
+    if host.ndim != 1:
+        raise ValueError(f"lam: expected shape (M,), got {host.shape}")
+    return host
+
+
+def _fill_lut(lam: np.ndarray, lut: wp.array, device) -> None:
+    """The Eq. 56 tables of the host lambdas ``lam`` ``(M,)`` into the ``(M, 256)`` uint8 device array ``lut``."""
     if lam.size:
-        wp.launch(_sm._lut, dim=(lam.size, 256), inputs=[wp.array(lam, dtype=wp.float64, device=dev), lut],
-                  device=dev)
-    return lut
+        wp.launch(_sm.KERNELS[()].lut, dim=(lam.size, 256), inputs=[wp.array(lam, dtype=wp.float64, device=device),
+                                                                    lut], device=device)
+
+
+def sensor_lut(lam, *, out=None, device=None):
+    """The Eq. 56 table of each lambda: row m maps a byte value to its map value.
+
+    Args:
+        lam: lambda per map ``(M,)`` (a scalar is one map); NaN gives a table of zeros.
+        out: optional ``(M, 256)`` uint8 output (on the launch device, contiguous).
+        device: the launch device (default: ``lam``'s device, else :func:`relvis_warp.default_device`).
+
+    Returns:
+        ``(M, 256)`` uint8, in the kind of ``lam`` (NumPy for NumPy or Python input; ``out`` itself when given).
+
+    Raises:
+        TypeError: ``lam`` not numbers, ``out`` of another dtype.
+        ValueError: ``lam`` of more than one dimension, ``out`` of another shape or device.
+    """
+    host = _lambdas(lam)
+    call = Call(device, {"lam": (lam, ())}, allow_int=("lam",))
+    res = call.output((), dtype=np.uint8, out=out, batch=(host.size, 256))
+    _fill_lut(host, res.dev.reshape((host.size, 256)), call.device)
+    return res.result()
 
 
 def sensor_map(image, lam, *, out=None, device=None):
     """Eq. 56: one uint8 sensor map per lambda, each over all channels of ``image``.
 
     Args:
-        image: ``(H, W, C)`` uint8.
+        image: ``(H, W, C)`` uint8, C in {1, 3, 4}.
         lam: lambda per map ``(M,)`` (e.g. the three axes of one sensor from :func:`sensor_intensity`, or the
-            accelerometer, gyroscope, magnetometer and time axes together: one pass writes them all).
+            accelerometer, gyroscope, magnetometer and time axes together: one pass writes them all); read on the
+            host.
+        out: optional ``(M, H, W, C)`` uint8 output (on the launch device, contiguous).
+        device: the launch device (default: the image's device, else :func:`relvis_warp.default_device`).
+
     Returns:
-        ``(M, H, W, C)`` uint8 in the image's kind.
+        ``(M, H, W, C)`` uint8 in the image's kind (``out`` itself when given).
+
+    Raises:
+        TypeError: an image that is not uint8, ``lam`` not numbers, ``out`` of another dtype.
+        ValueError: a bad image shape, ``lam`` of more than one dimension, ``out`` of another shape or device.
     """
     img = Image("image", image, device=device)
-    lut = sensor_lut(lam, device=img.device)
+    host = _lambdas(lam)
+    lut = wp.empty((host.size, 256), dtype=wp.uint8, device=img.device)
+    _fill_lut(host, lut, img.device)
+    return _apply(img, lut, out)
+
+
+def apply_lut(image, lut, *, out=None, device=None):
+    """Sensor maps from their tables (:func:`sensor_lut`): ``out[m] = lut[m][image]``, every channel alike.
+
+    :func:`sensor_map` is this with the tables of its lambdas. With device arrays in and ``out``, a call only
+    launches (no allocation, no host sync): it can be captured in a CUDA graph.
+
+    Args:
+        image: ``(H, W, C)`` uint8, C in {1, 3, 4}.
+        lut: ``(M, 256)`` uint8 tables (host data is copied to the launch device).
+        out: optional ``(M, H, W, C)`` uint8 output (on the launch device, contiguous).
+        device: the launch device (default: the image's device, else the tables', else
+            :func:`relvis_warp.default_device`).
+
+    Returns:
+        ``(M, H, W, C)`` uint8 in the image's kind (``out`` itself when given).
+
+    Raises:
+        TypeError: an image or tables that are not uint8, ``out`` of another dtype.
+        ValueError: a bad image or table shape, arguments on different devices, ``out`` of another shape or device.
+    """
+    t = read_arg("lut", lut, (256,), allow_int=True)
+    if t.dtype != np.uint8 or len(t.shape) != 2:
+        raise TypeError(f"lut: expected (M, 256) uint8, got {t.shape} {t.dtype}")
+    img = Image("image", image, device=device if device is not None else t.device)
+    if t.dev is not None:
+        if t.device != str(img.device):
+            raise ValueError(f"lut: is on {t.device}, the image on {img.device}")
+        table = t.dev if t.dev.is_contiguous else t.dev.contiguous()
+    else:
+        table = wp.array(np.ascontiguousarray(t.host), dtype=wp.uint8, device=img.device)
+    return _apply(img, table, out)
+
+
+def _apply(img: Image, lut: wp.array, out):
+    """The maps of ``img`` through the ``(M, 256)`` device tables ``lut``, in the image's kind."""
     m = lut.shape[0]
-    out, ret = img.empty((m,) + img.shape, np.uint8, out)
-    _gather(img.flat, lut, out.reshape((m, img.size)), img.shape[1] * img.shape[2], img.device)
+    dst, ret = img.empty((m,) + img.shape, np.uint8, out)
+    _gather(img.flat, lut, dst.reshape((m, img.size)), img.shape[1] * img.shape[2], img.device)
     return ret()
 
 
@@ -300,43 +471,67 @@ def _gather(flat: wp.array, lut: wp.array, out2: wp.array, row: int, device) -> 
     if n == 0 or m == 0:
         return
     if dev.is_cpu or n % 4 or flat.ptr % 4 or out2.ptr % 4:
-        row_launch(_sm._gather_maps, n, row, [flat, lut, out2], dev)
+        row_launch(_sm.KERNELS[()].gather_maps, n, row, [flat, lut, out2], dev)
         return
     nw = n // 4
     bd = _sm.GATHER_BLOCK
     # one wave of persistent blocks (a grid-stride loop), fewer for small images
     nblk = max(1, min(dev.sm_count * _sm.GATHER_BLOCKS_PER_SM, (nw + bd - 1) // bd))
     for m0 in range(0, m, _sm.GATHER_MAPS):
-        wp.launch_tiled(_sm._gather_words, dim=[nblk], block_dim=bd, device=dev,
+        wp.launch_tiled(_sm.KERNELS[()].gather_words, dim=[nblk], block_dim=bd, device=dev,
                         inputs=[flat, n, nw, lut, m0, min(_sm.GATHER_MAPS, m - m0), out2, nblk])
 
 
-def map_histograms(hist, lut, *, device=None):
-    """Histograms of sensor maps from the image's histogram: ``(C, 256)`` int64 and ``(M, 256)`` tables ->
-    ``(M, C, 256)`` int64, with no pixel pass (a map value depends on one byte only)."""
+def map_histograms(hist, lut, *, out=None, device=None):
+    """Histograms of sensor maps from the image's histogram, with no pixel pass (a map value depends on one byte).
+
+    Args:
+        hist: the image's histogram ``(C, 256)`` int64 (e.g. :func:`relvis_warp.histogram`'s).
+        lut: the maps' tables ``(M, 256)`` uint8 (:func:`sensor_lut`).
+        out: optional ``(M, C, 256)`` int64 output (on the launch device, contiguous).
+        device: the launch device (default: the arguments' device, else :func:`relvis_warp.default_device`).
+
+    Returns:
+        ``(M, C, 256)`` int64 counts, in the kind of ``hist`` (``out`` itself when given).
+
+    Raises:
+        TypeError: ``hist`` not ``(C, 256)`` int64 or ``lut`` not ``(M, 256)`` uint8, ``out`` of another dtype.
+        ValueError: trailing dimensions other than 256, arguments on different devices, ``out`` of another shape or
+            device.
+    """
     h = read_arg("hist", hist, (None, 256), allow_int=True)
     t = read_arg("lut", lut, (256,), allow_int=True)
     if h.dtype != np.int64 or len(h.shape) != 2:
         raise TypeError(f"hist: expected (C, 256) int64, got {h.shape} {h.dtype}")
     if t.dtype != np.uint8 or len(t.shape) != 2:
         raise TypeError(f"lut: expected (M, 256) uint8, got {t.shape} {t.dtype}")
-    dev = get_device(device if device is not None else (h.device or t.device))
-    hd = h.dev if h.dev is not None else wp.array(np.ascontiguousarray(h.host), dtype=wp.int64, device=dev)
-    td = t.dev if t.dev is not None else wp.array(np.ascontiguousarray(t.host), dtype=wp.uint8, device=dev)
-    out = wp.empty((t.shape[0], h.shape[0], 256), dtype=wp.int64, device=dev)
-    wp.launch(_sm._map_histograms, dim=(t.shape[0], h.shape[0]), inputs=[hd, td, out], device=dev)
-    return out.numpy() if h.kind in ("numpy", "python") else out
+    call = Call(device, {"hist": (hist, (None, 256)), "lut": (lut, (256,))}, allow_int=("hist", "lut"),
+                primary="hist")
+    m, c = t.shape[0], h.shape[0]
+    res = call.output((c, 256), dtype=np.int64, out=out, batch=(m,))
+    wp.launch(_sm.KERNELS[()].map_histograms, dim=(m, c), device=call.device,
+              inputs=[call.args["hist"].dev, call.args["lut"].dev, res.dev.reshape((m, c, 256))])
+    return res.result()
 
 
 def green_ratio(maps, order: str = "bgr", *, device=None):
     """The share of pixels whose green channel is the strict maximum of the colour channels (Fig. 28).
 
+    A host summary: the counts are read back (a sync), and the result is a Python float or a NumPy array whatever
+    the input's kind.
+
     Args:
-        maps: ``(H, W, C)`` or ``(M, H, W, C)`` uint8 with C in {3, 4}; ``order`` names the channels
-            (``"bgr"``, ``"rgb"``, ``"bgra"``, ``"rgba"``; alpha never competes).
+        maps: ``(H, W, C)`` or ``(M, H, W, C)`` uint8 with C in {3, 4}.
+        order: the channels' names (``"bgr"``, ``"rgb"``, ``"bgra"``, ``"rgba"``; alpha never competes).
+        device: the launch device (default: the maps' device, else :func:`relvis_warp.default_device`).
+
     Returns:
-        float64 ratio in [0, 1]: a float for one image, ``(M,)`` for a stack. A pixel whose green ties
+        float64 ratio in [0, 1]: a float for one image, a NumPy ``(M,)`` for a stack. A pixel whose green ties
         another channel does not count.
+
+    Raises:
+        TypeError: maps that are not uint8.
+        ValueError: an unknown ``order`` or one that does not name the channels, a bad shape or channel count.
     """
     if order not in ("bgr", "rgb", "bgra", "rgba"):
         raise ValueError(f"order: expected 'bgr', 'rgb', 'bgra' or 'rgba', got {order!r}")
@@ -352,14 +547,15 @@ def green_ratio(maps, order: str = "bgr", *, device=None):
         # row bands side by side, each counting into its own row of ``counts`` (summed in band order)
         parts = parallel.bands(h)
         counts = wp.zeros((len(parts), m), dtype=wp.int64, device=d)
-        parallel.ensure_loaded(_sm._green_count, d)
-        parallel.run([partial(wp.launch, _sm._green_count, dim=(m, r1 - r0), device=d,
+        kernel = _sm.KERNELS[()].green_count
+        parallel.ensure_loaded(kernel, d)
+        parallel.run([partial(wp.launch, kernel, dim=(m, r1 - r0), device=d,
                               inputs=[img.flat, npix, c, g, counts[j], r0 * w, w]) for j, (r0, r1) in enumerate(parts)])
         ratio = counts.numpy().sum(0) / npix
     else:
         counts = wp.zeros(m, dtype=wp.int64, device=d)
         chunk = 64
-        wp.launch(_sm._green_count, dim=(m, (npix + chunk - 1) // chunk),
+        wp.launch(_sm.KERNELS[()].green_count, dim=(m, (npix + chunk - 1) // chunk),
                   inputs=[img.flat, npix, c, g, counts, 0, chunk], device=d)
         ratio = counts.numpy() / npix
     return ratio if stack else float(ratio[0])
@@ -398,6 +594,12 @@ class FramePass:
         display: ``"saturate"`` or ``"mean"``: the uint8 view of N_k that ``hist_N`` counts and ``view`` holds.
         order: channel names for the green test (``"bgr"``, ``"rgb"``, ``"bgra"``, ``"rgba"``; ignored for C = 1).
         threads: CPU only: the row bands run side by side (default :func:`relvis_warp.cpu_threads`, read now).
+        device: where the state lives (default :func:`relvis_warp.default_device`).
+
+    Raises:
+        TypeError: ``k`` not an integer.
+        ValueError: a bad ``shape``, ``k < 1``, ``n_maps`` outside 0..16, an unknown ``display``, ``order``,
+            policy or ``device``, a bad ``delta`` or ``threads``.
     """
 
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, write_maps: bool = False, write_view: bool = False,
@@ -473,8 +675,8 @@ class FramePass:
         self._bflags = wp.zeros((nb, _fp.BAND_FLAGS), dtype=wp.int32, device=d)
         self._e1 = wp.zeros((256, 257) if self._green_on else (1, 1), dtype=wp.int32, device=d)
         self._f2 = wp.zeros((256, 256) if self._green_on else (1, 1), dtype=wp.int32, device=d)
-        kern = _fp.BANDS[(self._wdt, c)]
-        for k in (kern, _fp._begin):
+        kern, frame = _fp.KERNELS[(self._wdt, c)].band, _fp.KERNELS[()]
+        for k in (kern, frame.begin):
             parallel.ensure_loaded(k, d)
         row = w * c
         _, half, magic = _display_args(self._k, self._wdt)
@@ -483,12 +685,12 @@ class FramePass:
             int(self.write_maps), self._maps, self._mode, self._denom, half, magic, int(self.write_view), self._view,
             self._hist32[j], self._histn32[j], self._j1[j], self._j2[j], self._bflags[j]])] for j, (r0, r1) in
             enumerate(parts)])
-        self._begin_cmd = wp.launch(_fp._begin, dim=(mm, 256), device=d, record_cmd=True, inputs=[
+        self._begin_cmd = wp.launch(frame.begin, dim=(mm, 256), device=d, record_cmd=True, inputs=[
             self._prev_s, self._cur_s, self._prev_lam, self.state, self._scale, self._eps, self._zp, self._rp,
             self.lam, self.lut]) if m else None
-        self._joint_cmd = wp.launch(_fp._joint, dim=256, device=d, record_cmd=True, inputs=[
+        self._joint_cmd = wp.launch(frame.joint, dim=256, device=d, record_cmd=True, inputs=[
             self._j1, self._j2, self._bflags, self._e1, self._f2]) if self._green_on else None
-        self._end_cmd = wp.launch(_fp._end, dim=(mm, c), device=d, record_cmd=True, inputs=[
+        self._end_cmd = wp.launch(frame.end, dim=(mm, c), device=d, record_cmd=True, inputs=[
             self._hist32, self._histn32, self._bflags, self._e1, self._f2, self.lut, self.lam, self._cur_s, m,
             self._green_on,
             self._k - 1, self.state, self.hist, self.hist_N, self.map_hist, self.green, self._prev_s,
@@ -519,7 +721,9 @@ class FramePass:
         R = int(R) if R else _fp.replicas(c, 227 * 1024 if cpu else d.max_shared_memory_per_block, bd)
         self._bd = bd
         # the CPU ignores launch bounds: it runs the default CUDA kernel with whatever block_dim a test asks for
-        self._pass = _fp.pass_words(self._wdt, c, R, *((_fp.BLOCK_DIM, _fp.BLOCKS_PER_SM) if cpu else (bd, bps)))
+        bounds = (_fp.BLOCK_DIM, _fp.BLOCKS_PER_SM) if cpu else (bd, bps)
+        self._pass = _fp.KERNELS[(self._wdt, c, R, *bounds)].pass_words
+        self._begin_tiled = _fp.KERNELS[()].begin_tiled
         self._begin_bd = 1 if cpu and bd == 1 else _fp.BEGIN_BLOCK
         nw = self._n // 4
         units = (max(nw, 1) + bd - 1) // bd
@@ -550,7 +754,14 @@ class FramePass:
         return self._ring[:, : self._n]
 
     def reset(self) -> None:
-        """Start a new stream: forget the frames and samples seen (graph-safe)."""
+        """Start a new stream: forget the frames and samples seen (graph-safe).
+
+        Returns:
+            None.
+
+        Raises:
+            Nothing beyond Warp's launch errors.
+        """
         self.state.zero_()
         self._prev_lam.fill_(np.nan)
 
@@ -580,7 +791,20 @@ class FramePass:
         return self._cur_s
 
     def update(self, frame, samples=None) -> None:
-        """Process one frame ``(H, W, C)`` uint8 with this frame's ``samples`` ``(M,)`` (one value per map axis)."""
+        """Process one frame; the results land in the object's device arrays (see the class doc).
+
+        Args:
+            frame: ``(H, W, C)`` uint8 of the pass's shape (a contiguous device array is read in place).
+            samples: this frame's samples ``(M,)`` float, one value per map axis (a float64 device array is read in
+                place); ignored when ``n_maps`` is 0.
+
+        Returns:
+            None.
+
+        Raises:
+            TypeError: a frame of another dtype.
+            ValueError: a frame of another shape, ``samples`` missing or of another size.
+        """
         f = self._frame_array(frame)
         m = self.n_maps
         cur = self._samples(samples) if m else self._cur_s
@@ -589,7 +813,7 @@ class FramePass:
                  self.lut]
         if self._tiled:
             if m:
-                wp.launch_tiled(_fp._begin_tiled, dim=[m], inputs=[*begin, self._tab8, self._thr8, self._flags8],
+                wp.launch_tiled(self._begin_tiled, dim=[m], inputs=[*begin, self._tab8, self._thr8, self._flags8],
                                 block_dim=self._begin_bd, device=d)
             wp.launch_tiled(self._pass, dim=[self._nblk], block_dim=self._bd, device=d,
                             inputs=self._pass_inputs(f, cur))
@@ -609,7 +833,8 @@ class FramePass:
         self._end_cmd.launch()
 
     def _pass_inputs(self, f: wp.array, cur: wp.array) -> list:
-        """Arguments of the CUDA pass (kernels.frame_pass.pass_words) for frame ``f`` and samples ``cur``."""
+        """Arguments of the CUDA pass (``kernels.frame_pass.KERNELS[...].pass_words``) for frame ``f`` and samples
+        ``cur``."""
         return [f, self.n, self.n // 4, self.npix, self._g, self.state, self.prev, self._ring, self.acc, self._tab,
                 self._thr, self._flags, self.n_maps, int(self.write_maps), self._maps, int(self.write_view),
                 self._view, self._mode, self._denom, self._magic, self._hist64, self._histn64, self._green64,
@@ -643,7 +868,17 @@ class FramePass:
         return self._view.reshape(self.shape)
 
     def results(self) -> dict:
-        """This frame's results as NumPy arrays (a device-to-host read: a sync; streaming code batches these)."""
+        """This frame's results as NumPy arrays (a device-to-host read: a sync; streaming code batches these).
+
+        Returns:
+            A dict of NumPy copies: ``N`` ``(H, W, C)``, ``hist`` and ``hist_N`` ``(C, 256)`` int64, ``lam``
+            ``(M,)`` float64, ``map_hist`` ``(M, C, 256)`` int64, ``green`` ``(M,)`` int64 and ``green_ratio``
+            ``(M,)`` float64; ``maps`` ``(M, H, W, C)`` with ``write_maps``, ``view`` ``(H, W, C)`` with
+            ``write_view``.
+
+        Raises:
+            Nothing beyond Warp's copy errors.
+        """
         m = self.n_maps
 
         def host(a):
@@ -662,5 +897,6 @@ class FramePass:
 
 __all__ = [
     "superimpose", "Superimposer", "display", "accumulator_dtype", "sensor_intensity", "sensor_intensities",
-    "sensor_lut", "sensor_map", "map_histograms", "green_ratio", "FramePass", "DISPLAY_MODES",
+    "sensor_lut", "sensor_map", "apply_lut", "map_histograms", "green_ratio", "FramePass", "DISPLAY_MODES",
+    "RANGE_POLICIES", "ZERO_POLICIES",
 ]

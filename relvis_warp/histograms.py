@@ -5,8 +5,8 @@ counts equal ``np.bincount`` to the last count on the CPU and on CUDA (integer a
 :func:`histogram_peaks` gives each channel's most frequent bin and its count.
 
 Both follow the project's array rules (``relvis_warp._arrays``): NumPy in, NumPy out; ``wp.array``
-in, ``wp.array`` out on the same device; torch in, torch out; ``device=None`` uses the device of
-device-resident arguments, else :func:`relvis_warp.default_device`.
+in, ``wp.array`` out on the same device; torch in, torch out; ``out=`` is written in place and returned;
+``device=None`` uses the device of device-resident arguments, else :func:`relvis_warp.default_device`.
 """
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ def _histogram_cpu(img2, words, mask2, has_mask, res, T, C, n, nf, bins, lo, hi,
             return [_rows(img2, f0, f1), u0, u1, _rows(mask2, f0, f1), has_mask, lo, hi - lo, bins, mode, shift, o]
 
     units = ngroups if ngroups else npix
-    kernel = _k.CPU[(T, C)]
+    kernel = _k.KERNELS[(T, C)].cpu
     parts = min(parallel.cpu_threads(), max(1, nf * n * np.dtype(wp.dtype_to_numpy(T)).itemsize // CPU_BAND_BYTES))
     if parts > 1 and nf >= parts and (nf % parts == 0 or nf >= 4 * parts):
         cuts = parallel.bands(nf, parts)
@@ -234,8 +234,16 @@ def histogram(image, bins=256, mask=None, *, range=None, out=None, device=None):
         out: optional int64 output of the result's shape (a ``wp.array`` on the launch device, or a
             C-contiguous NumPy array); its contents are overwritten.
         device: see the module docstring.
+
     Returns:
-        int64 counts ``(C, bins)``, or ``(T, C, bins)`` for a batch, in the kind of ``image``.
+        int64 counts ``(C, bins)``, or ``(T, C, bins)`` for a batch, in the kind of ``image`` (``out`` itself when
+        given).
+
+    Raises:
+        TypeError: a float or unsupported image dtype, ``bins`` or ``range`` not integers, a mask that is not
+            uint8/bool, ``out`` of another dtype.
+        ValueError: a bad image or mask shape, ``bins`` outside 1..65536, a missing or empty ``range``, ``out`` of
+            another shape or device.
 
     With device arrays in and out (``out=`` a ``wp.array``, or ``image`` a ``wp.array``/torch tensor),
     a call is a memset of the output and one kernel launch: no host sync and, with ``out=`` given, no
@@ -293,22 +301,33 @@ def histogram(image, bins=256, mask=None, *, range=None, out=None, device=None):
     bd = _k.BLOCK_DIM
     cap = max(1, dev.sm_count * _BLOCKS_PER_SM // nf)
     nblk = max(1, min(cap, math.ceil(units / (bd * _WORK_PER_THREAD))))
-    kernel = _k.tiled(T, C, bins)
+    kernel = _k.KERNELS[(T, C, bins)].tiled
     wp.launch_tiled(kernel, dim=(nf, nblk), block_dim=bd, device=dev,
                     inputs=[img2, words, nw, mask2, has_mask, lo, hi - lo, mode, shift, nblk, out1])
     return res.result()
 
 
-def histogram_peaks(hist, *, device=None):
+def histogram_peaks(hist, *, out=None, device=None):
     """The peak of each histogram: the most frequent bin (ties: the lowest bin) and its count (Fig. 15, 25).
 
     Args:
         hist: counts ``(..., C, bins)`` (e.g. :func:`histogram`'s output), integer dtype.
+        out: optional pair ``(positions, heights)`` of int64 ``(..., C)`` outputs, written and returned. NumPy
+            outputs with NumPy ``hist`` and ``device=None`` take the NumPy path; otherwise they must be on the launch
+            device (contiguous).
         device: NumPy (or list) input with ``device=None`` is computed with NumPy; device arrays
             (``wp.array``, torch) are computed on their device by a small kernel, no host sync.
+
     Returns:
-        ``(positions, heights)``, both int64 of shape ``(..., C)``, in the kind of ``hist``.
+        ``(positions, heights)``, both int64 of shape ``(..., C)``, in the kind of ``hist`` (``out`` when given).
+
+    Raises:
+        TypeError: non-integer counts (int32/int64 only on the device), ``out`` not a pair, or of another dtype.
+        ValueError: fewer than two dimensions, an empty histogram, ``out`` of another shape or device.
     """
+    if out is not None:
+        if not isinstance(out, (tuple, list)) or len(out) != 2:
+            raise TypeError(f"out: expected a pair (positions, heights), got {type(out).__name__}")
     host = isinstance(hist, np.ndarray) or not (isinstance(hist, wp.array) or hasattr(hist, "__cuda_array_interface__")
                                                 or hasattr(hist, "__dlpack__"))
     if host:
@@ -321,9 +340,16 @@ def histogram_peaks(hist, *, device=None):
     if host:
         if hist.dtype.kind not in "iu":
             raise TypeError(f"hist: expected integer counts, got dtype {hist.dtype}")
-        if device is None:
+        if device is None and (out is None or all(isinstance(o, np.ndarray) for o in out)):
             pos = np.argmax(hist, axis=-1)  # the first maximum: the lowest bin of a tie
-            return pos.astype(np.int64), np.take_along_axis(hist, pos[..., None], -1)[..., 0].astype(np.int64)
+            res = pos.astype(np.int64), np.take_along_axis(hist, pos[..., None], -1)[..., 0].astype(np.int64)
+            if out is None:
+                return res
+            for name, o, r in zip(("positions", "heights"), out, res, strict=True):
+                if o.shape != r.shape or o.dtype != np.int64:
+                    raise ValueError(f"out: {name} must be int64 of shape {r.shape}, got {o.dtype} {o.shape}")
+                o[...] = r
+            return tuple(out)
         if hist.dtype not in (np.int32, np.int64):
             hist = hist.astype(np.int64)
     call = Call(device, {"hist": (hist, (None,) * len(shape))}, allow_int=("hist",), primary="hist")
@@ -333,11 +359,11 @@ def histogram_peaks(hist, *, device=None):
     rows, bins = math.prod(shape[:-1]), shape[-1]
     isz = a.dtype.itemsize
     h2 = _view2d(a.dev, wp_scalar(a.dtype), rows, bins, bins * isz, isz)
-    pos = call.output((), dtype=np.int64, name="positions", batch=shape[:-1])
-    height = call.output((), dtype=np.int64, name="heights", batch=shape[:-1])
+    pos, height = (call.output((), dtype=np.int64, name=name, batch=shape[:-1], out=o)
+                   for name, o in zip(("positions", "heights"), out or (None, None), strict=True))
     flat = [wp.array(ptr=o.dev.ptr, dtype=wp.int64, shape=(rows,), device=call.device, copy=False)
             for o in (pos, height)]
-    wp.launch(_k.PEAKS[wp_scalar(a.dtype)], dim=rows, inputs=[h2, *flat], device=call.device)
+    wp.launch(_k.KERNELS[wp_scalar(a.dtype)].peaks, dim=rows, inputs=[h2, *flat], device=call.device)
     return pos.result(), height.result()
 
 

@@ -99,7 +99,7 @@ def test_fused_matches_library_chain(device, rng):
     lam = F.sensor_intensity(samples[3], samples[4])
     np.testing.assert_allclose(r["lam"], lam, rtol=1e-15)
     maps = F.sensor_map(frames[4], r["lam"], device=device)
-    np.testing.assert_array_equal(r["map_hist"], F.map_histograms(bincounts(frames[4]), F.sensor_lut(r["lam"]).numpy()))
+    np.testing.assert_array_equal(r["map_hist"], F.map_histograms(bincounts(frames[4]), F.sensor_lut(r["lam"])))
     np.testing.assert_allclose(r["green_ratio"], F.green_ratio(maps, device=device))
     assert "maps" not in r
     with pytest.raises(RuntimeError, match="write_maps=False"):

@@ -212,7 +212,8 @@ def test_intensity_bad_input():
 
 def test_lut_reference(device):
     lam = np.array([0.0, 1.0, 0.5, 17.25, 128.0, 200.0, 255.0, np.nan])
-    lut = F.sensor_lut(lam, device=device).numpy()
+    lut = F.sensor_lut(lam, device=device)
+    assert isinstance(lut, np.ndarray)  # NumPy in, NumPy out
     np.testing.assert_array_equal(lut, ref_map(np.arange(256, dtype=np.uint8), lam))
     # monotone in the pixel value, and Lambda in [0, 1] maps into [0, 255]
     assert (np.diff(lut[:-1].astype(int), axis=1) >= 0).all()
@@ -223,7 +224,7 @@ def test_lut_monotone_for_every_lambda(device):
     non-increasing above (lambda = 128 / delta on a stream's first frame is not range-checked), rounding included."""
     lam = np.concatenate([np.linspace(0.0, 300.0, 30001), np.geomspace(1e-9, 1e6, 4001),
                           [254.999999999, 255.0, 255.000000001, 256.0, np.nan, np.inf]])
-    d = np.diff(F.sensor_lut(lam, device=device).numpy().astype(int), axis=1)
+    d = np.diff(F.sensor_lut(lam, device=device).astype(int), axis=1)
     up, down = (d >= 0).all(axis=1), (d <= 0).all(axis=1)
     assert (up | down).all()
     assert up[lam <= 255].all() and down[lam >= 255].all()
@@ -251,7 +252,7 @@ def test_gather_words_kernel_on_cpu(rng, shape, block_dim):
 
     img = rng.integers(0, 256, size=shape, dtype=np.uint8)
     lam = rng.uniform(0, 300, size=19)
-    lut = F.sensor_lut(lam, device="cpu")
+    lut = F.sensor_lut(wp.array(lam, dtype=wp.float64, device="cpu"))  # wp.array in, wp.array out
     n = img.size
     out = wp.array(poison((19, n), np.uint8), dtype=wp.uint8, device="cpu")
     saved = getattr(wp.config, "enable_cpu_blocks", False)
@@ -259,7 +260,7 @@ def test_gather_words_kernel_on_cpu(rng, shape, block_dim):
     try:
         for m0 in range(0, 19, K.GATHER_MAPS):
             nblk = 3
-            wp.launch_tiled(K._gather_words, dim=[nblk], block_dim=block_dim, device="cpu",
+            wp.launch_tiled(K.KERNELS[()].gather_words, dim=[nblk], block_dim=block_dim, device="cpu",
                             inputs=[wp.array(img.ravel(), dtype=wp.uint8, device="cpu"), n, n // 4, lut, m0,
                                     min(K.GATHER_MAPS, 19 - m0), out, nblk])
     finally:
@@ -289,12 +290,48 @@ def test_map_histograms_equal_histograms_of_maps(device, rng):
     lam = np.array([0.0, 9.0, 100.0, 250.0])
     hist = np.stack([np.bincount(img[..., c].ravel(), minlength=256) for c in range(3)]).astype(np.int64)
     lut = F.sensor_lut(lam, device=device)
-    mh = F.map_histograms(hist, lut.numpy(), device=device)
+    mh = F.map_histograms(hist, lut, device=device)
     maps = ref_map(img, lam)
     for m in range(4):
         for c in range(3):
             np.testing.assert_array_equal(mh[m, c], np.bincount(maps[m, ..., c].ravel(), minlength=256))
         assert (mh[m].sum(axis=-1) == 40 * 50).all()
+
+
+def test_results_in_the_callers_kind_and_into_out(device, rng):
+    """NumPy in, NumPy out; wp.array in, wp.array out on its device; ``out=`` is written and returned."""
+    sp, sc = np.array([1.0, 2.0, 3.0]), np.array([2.0, 2.0, 1.0])
+    want = F.sensor_intensity(sp, sc, device=device)
+    got = F.sensor_intensity(wp.array(sp, dtype=wp.float64, device=device), sc)
+    assert isinstance(got, wp.array) and str(got.device) == str(wp.get_device(device))
+    np.testing.assert_array_equal(got.numpy(), want)
+    out = np.empty(3)
+    assert F.sensor_intensity(sp, sc, out=out, device=device) is out
+    np.testing.assert_array_equal(out, want)
+    seq = np.array([[1.0, 2.0], [2.0, 2.0], [3.0, 1.0]])
+    lam_seq = F.sensor_intensities(wp.array(seq, dtype=wp.float64, device=device))
+    assert isinstance(lam_seq, wp.array) and lam_seq.shape == (2, 2)
+    np.testing.assert_array_equal(lam_seq.numpy(), F.sensor_intensities(seq, device=device))
+    lam = np.array([3.0, 40.0, 200.0])
+    lut = F.sensor_lut(lam, device=device)
+    wlut = wp.empty((3, 256), dtype=wp.uint8, device=device)
+    assert F.sensor_lut(wp.array(lam, dtype=wp.float64, device=device), out=wlut) is wlut
+    np.testing.assert_array_equal(wlut.numpy(), lut)
+    img = rng.integers(0, 256, size=(9, 11, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(F.apply_lut(img, lut, device=device), F.sensor_map(img, lam, device=device))
+    maps = wp.empty((3, 9, 11, 3), dtype=wp.uint8, device=device)
+    assert F.apply_lut(wp.array(img, dtype=wp.uint8, device=device), wlut, out=maps) is maps
+    np.testing.assert_array_equal(maps.numpy(), ref_map(img, lam))
+    hist = np.stack([np.bincount(img[..., c].ravel(), minlength=256) for c in range(3)]).astype(np.int64)
+    mh = F.map_histograms(hist, lut, device=device)
+    assert isinstance(mh, np.ndarray) and mh.shape == (3, 3, 256)
+    wmh = wp.empty((3, 3, 256), dtype=wp.int64, device=device)
+    assert F.map_histograms(wp.array(hist, dtype=wp.int64, device=device), lut, out=wmh) is wmh
+    np.testing.assert_array_equal(wmh.numpy(), mh)
+    with pytest.raises(ValueError, match="out: expected shape"):
+        F.sensor_lut(lam, out=np.empty((2, 256), np.uint8), device=device)
+    with pytest.raises(TypeError, match="lut: expected"):
+        F.apply_lut(img, lut.astype(np.int32), device=device)
 
 
 def test_green_ratio(device, rng):

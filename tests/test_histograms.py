@@ -218,11 +218,10 @@ def test_tiled_kernel_with_real_blocks_on_cpu(rng):
     the CPU with Warp's multi-lane CPU blocks, so a machine without a GPU checks it too."""
     import importlib
 
+    from relvis_warp._arrays import wp_scalar
     from relvis_warp.kernels import histograms as K
 
-    from relvis_warp._arrays import wp_scalar
-
-    H = importlib.import_module("relvis_warp.histograms")  # the module (the package exports the function as `histogram`)
+    H = importlib.import_module("relvis_warp.histograms")  # the module (the package exports `histogram`, the function)
 
     def run(img, bins, value_range, mask, block_dim, nblk, words=True, prefetch=True):
         nf, n = img.shape[0], img[0].size
@@ -236,7 +235,7 @@ def test_tiled_kernel_with_real_blocks_on_cpu(rng):
         lo, hi = value_range
         mode, shift = H._mode(img.dtype, lo, hi, bins)
         m = wp.array(m.astype(np.uint8), device="cpu")
-        kernel = K.tiled(dt, img.shape[-1], bins, prefetch=prefetch)
+        kernel = K.KERNELS[(dt, img.shape[-1], bins, None, prefetch)].tiled
         wp.launch_tiled(kernel, dim=(nf, nblk), block_dim=block_dim, device="cpu",
                         inputs=[wp.array(flat, dtype=dt, device="cpu"), w, nw, m, int(mask is not None), lo, hi - lo,
                                 mode, shift, nblk, out])
@@ -332,6 +331,25 @@ def test_peaks_on_device(device, rng):
     pos, height = histogram_peaks(hist)
     np.testing.assert_array_equal(pos.numpy(), ref_peaks(ref_hist(img))[0])
     np.testing.assert_array_equal(height.numpy(), ref_peaks(ref_hist(img))[1])
+
+
+def test_peaks_into_out(device, rng):
+    h = rng.integers(0, 6, size=(4, 3, 256))
+    want = ref_peaks(h)
+    out = (np.empty((4, 3), np.int64), np.empty((4, 3), np.int64))
+    got = histogram_peaks(h, out=out)  # the NumPy path
+    assert got[0] is out[0] and got[1] is out[1]
+    np.testing.assert_array_equal(out[0], want[0])
+    np.testing.assert_array_equal(out[1], want[1])
+    wout = tuple(wp.empty((4, 3), dtype=wp.int64, device=device) for _ in range(2))
+    got = histogram_peaks(wp.array(h, dtype=wp.int64, device=device), out=wout)  # on the device, no allocation
+    assert got[0] is wout[0] and got[1] is wout[1]
+    np.testing.assert_array_equal(wout[0].numpy(), want[0])
+    np.testing.assert_array_equal(wout[1].numpy(), want[1])
+    with pytest.raises(TypeError, match="pair"):
+        histogram_peaks(h, out=out[0])
+    with pytest.raises(ValueError, match="shape"):
+        histogram_peaks(h, out=(np.empty((3,), np.int64), out[1]))
 
 
 def test_peaks_bad_input():
