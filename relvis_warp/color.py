@@ -23,7 +23,10 @@ from . import parallel
 from ._arrays import get_device, read_arg, resolve_device
 from .kernels import color as _k
 
-__all__ = ["matrix_name", "CHROMA", "KR_KB", "MATRICES", "ORDERS", "ROTATIONS", "coefficients", "nv12_to_bgr"]
+__all__ = [
+    "CHROMA", "CPU_BAND_PIXELS", "KR_KB", "MATRICES", "ORDERS", "ROTATIONS", "Nv12Params", "coefficients",
+    "exact_coefficients", "launch_nv12", "matrix_name", "nv12_to_bgr",
+]
 
 KR_KB = {"bt601": (0.299, 0.114), "bt709": (0.2126, 0.0722)}
 """The luma weights (Kr, Kb) of each matrix (ITU-R BT.601 and BT.709); Kg = 1 - Kr - Kb."""
@@ -32,15 +35,24 @@ MATRICES = tuple(KR_KB)
 ORDERS = ("bgr", "rgb")
 CHROMA = ("nearest", "bilinear")
 ROTATIONS = {0: _k.ROT_NONE, 90: _k.ROT_CW90, 180: _k.ROT_180, 270: _k.ROT_CCW90}
-#: fewest output pixels a CPU band converts: a band launch costs tens of microseconds
-CPU_BAND_PIXELS = 1 << 14
 """Clockwise rotations in degrees (OpenCV's convention for a container's rotation tag: 90 -> ``ROTATE_90_CLOCKWISE``,
 270 -> ``ROTATE_90_COUNTERCLOCKWISE``) and the kernel's codes."""
+#: fewest output pixels a CPU band converts: a band launch costs tens of microseconds
+CPU_BAND_PIXELS = 1 << 14
 
 
 def matrix_name(matrix) -> str:
-    """The canonical name of a colour matrix (``"bt601"``, ``"bt709"``; ``"BT.709"``, ``"bt-601"`` accepted), or
-    ``ValueError`` naming the choices."""
+    """The canonical name of a colour matrix.
+
+    Args:
+        matrix: a matrix name: ``"bt601"``, ``"bt709"`` (case, dots and hyphens ignored: ``"BT.709"``, ``"bt-601"``).
+
+    Returns:
+        ``"bt601"`` or ``"bt709"``.
+
+    Raises:
+        ValueError: an unknown matrix (the message names the choices).
+    """
     if not isinstance(matrix, str) or matrix.lower().replace(".", "").replace("-", "") not in KR_KB:
         raise ValueError(f"matrix: expected one of {MATRICES}, got {matrix!r}")
     return matrix.lower().replace(".", "").replace("-", "")
@@ -53,8 +65,21 @@ def _flag(value, name: str) -> bool:
 
 
 def exact_coefficients(matrix: str = "bt709", full_range: bool = False) -> dict:
-    """The exact (float64) conversion: ``{"y0", "a", "crv", "cgu", "cgv", "cbu"}`` with
-    ``R = a (Y - y0) + crv V'``, ``G = a (Y - y0) - cgu U' - cgv V'``, ``B = a (Y - y0) + cbu U'``, ``U' = U - 128``."""
+    """The exact (float64) conversion, a host summary.
+
+    ``R = a (Y - y0) + crv V'``, ``G = a (Y - y0) - cgu U' - cgv V'``, ``B = a (Y - y0) + cbu U'``, ``U' = U - 128``.
+
+    Args:
+        matrix: ``"bt601"`` or ``"bt709"`` (see :func:`matrix_name`).
+        full_range: True for full-range (0-255) YUV, else limited (16-235/240).
+
+    Returns:
+        ``{"y0": int, "a", "crv", "cgu", "cgv", "cbu": float}``.
+
+    Raises:
+        ValueError: an unknown matrix.
+        TypeError: ``full_range`` not a bool.
+    """
     kr, kb = KR_KB[matrix_name(matrix)]
     kg = 1.0 - kr - kb
     a, s, y0 = (1.0, 1.0, 0) if _flag(full_range, "full_range") else (255.0 / 219.0, 255.0 / 224.0, 16)
@@ -63,7 +88,19 @@ def exact_coefficients(matrix: str = "bt709", full_range: bool = False) -> dict:
 
 
 def coefficients(matrix: str = "bt709", full_range: bool = False) -> dict:
-    """The kernel's integer matrix: the :func:`exact_coefficients` times 2^16, rounded (``y0`` unchanged)."""
+    """The kernel's integer matrix: the :func:`exact_coefficients` times 2^16, rounded (``y0`` unchanged).
+
+    Args:
+        matrix: ``"bt601"`` or ``"bt709"`` (see :func:`matrix_name`).
+        full_range: True for full-range (0-255) YUV, else limited (16-235/240).
+
+    Returns:
+        ``{"y0", "a", "crv", "cgu", "cgv", "cbu"}``, Python ints.
+
+    Raises:
+        ValueError: an unknown matrix.
+        TypeError: ``full_range`` not a bool.
+    """
     e = exact_coefficients(matrix, full_range)
     scale = float(1 << _k.FRACTION_BITS)
     return {"y0": e["y0"], **{k: int(round(e[k] * scale)) for k in ("a", "crv", "cgu", "cgv", "cbu")}}
@@ -149,7 +186,18 @@ def _check_size(value, name: str) -> int:
 
 
 class Nv12Params:
-    """Validated launch parameters of one conversion setup (matrix, range, order, chroma, rotation, size)."""
+    """Validated launch parameters of one conversion setup (matrix, range, order, chroma, rotation, size).
+
+    Args:
+        width: the display width in pixels (a positive int).
+        height: the display height in pixels (a positive int).
+        matrix, full_range, order, chroma, rotate: as :func:`nv12_to_bgr`.
+        cw: chroma pairs per row to read (default ``ceil(width / 2)``).
+
+    Raises:
+        TypeError: a non-integer size, ``full_range`` not a bool.
+        ValueError: a size < 1, an unknown matrix, order, chroma or rotation.
+    """
 
     __slots__ = ("width", "height", "cw", "ch", "args", "out_shape", "matrix", "full_range", "order", "chroma",
                  "rotate")
@@ -176,18 +224,34 @@ class Nv12Params:
 
 
 def launch_nv12(y: wp.array, uv: wp.array, p: Nv12Params, out: wp.array, device, stream=None) -> None:
-    """Launch the conversion (no validation: ``y``, ``uv`` 2-D uint8 wp.arrays, ``out`` of shape ``p.out_shape``)."""
+    """Launch the conversion, without validation (the allocation-free step of a decoder loop).
+
+    Args:
+        y: the luma plane, a 2-D uint8 ``wp.array`` on ``device`` (any row pitch).
+        uv: the interleaved chroma plane, a 2-D uint8 ``wp.array`` on ``device``.
+        p: the conversion's :class:`Nv12Params`.
+        out: ``p.out_shape`` uint8 ``wp.array`` on ``device``, written.
+        device: the launch device (a ``wp.Device``).
+        stream: the CUDA stream to launch on (default: the device's current stream; ignored on the CPU).
+
+    Returns:
+        None.
+
+    Raises:
+        Nothing beyond Warp's launch errors (the arguments are not checked).
+    """
     oh, ow = p.out_shape[0], p.out_shape[1]
     args = [y, uv, p.width, p.height, p.cw, p.ch, *p.args]
+    kernel = _k.KERNELS[()].nv12_to_bgr
     if not device.is_cpu:
-        wp.launch(_k._nv12_to_bgr, dim=(oh, ow), inputs=[*args, 0, out, 1], device=device, stream=stream)
+        wp.launch(kernel, dim=(oh, ow), inputs=[*args, 0, out, 1], device=device, stream=stream)
         return
     # bands of output rows side by side on the package's thread pool (integer arithmetic: any split, same bytes)
     parts = min(parallel.cpu_threads(), max(1, oh * ow // CPU_BAND_PIXELS))
     cuts = parallel.bands(oh, parts)
     if len(cuts) > 1:
-        parallel.ensure_loaded(_k._nv12_to_bgr, device)
-    parallel.run([partial(wp.launch, _k._nv12_to_bgr, dim=(r1 - r0, 1), inputs=[*args, r0, out, ow], device=device)
+        parallel.ensure_loaded(kernel, device)
+    parallel.run([partial(wp.launch, kernel, dim=(r1 - r0, 1), inputs=[*args, r0, out, ow], device=device)
                   for r0, r1 in cuts])
 
 

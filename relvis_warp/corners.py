@@ -70,6 +70,16 @@ def default_capacity(shape, nonmax: bool) -> int:
 
     Only the ``(H - 6) x (W - 6)`` interior is tested. With suppression no two kept corners are neighbours (each
     would have to beat the other), so at most one per 2 x 2 block: ``ceil((H - 6) / 2) * ceil((W - 6) / 2)``.
+
+    Args:
+        shape: the image shape ``(H, W)`` or ``(H, W, C)`` (only H and W are read).
+        nonmax: whether non-maximum suppression is on.
+
+    Returns:
+        The capacity, a Python int >= 1.
+
+    Raises:
+        Nothing beyond Python's own errors for a shape without two integer dimensions.
     """
     h, w = max(int(shape[0]) - 2 * _k.BORDER, 0), max(int(shape[1]) - 2 * _k.BORDER, 0)
     n = math.ceil(h / 2) * math.ceil(w / 2) if nonmax else h * w
@@ -106,6 +116,11 @@ class FastDetector:
             always the corner score.
         threads: CPU threads a detection is split over (default ``relvis_warp.parallel.cpu_threads()``, read
             here, when the detector is made; ignored on CUDA). The result does not depend on it.
+
+    Raises:
+        TypeError: a non-integer ``shape``, ``threshold`` or ``max_keypoints``, a flag that is not a bool.
+        ValueError: a bad ``shape``, ``threshold`` outside [0, 255], ``max_keypoints`` < 1, bad ``threads``, an
+            unknown ``device``.
 
     After :meth:`detect`, on the device: :attr:`keypoints` ``(capacity, 3)`` float32 ``(x, y, score)`` rows,
     valid up to :attr:`count` ``[0]``; :attr:`count` ``(1,)`` int32, the rows written (``<= capacity``);
@@ -173,16 +188,17 @@ class FastDetector:
         self._scratch = wp.zeros(T * nwt, dtype=wp.uint64, device=d)  # per band: a row's quarter-test words
         self._sync = wp.zeros(2, dtype=wp.int64, device=d)  # [chunks claimed, chunks finished], over all frames
         img = self._gray if C != 1 else self._code  # a placeholder for a gray frame: set per frame
-        for k in (_k.band_cpu, _k.gray_cpu):
+        kernels = _k.KERNELS[()]
+        for k in (kernels.band_cpu, kernels.gray_cpu):
             parallel.ensure_loaded(k, d)  # on this thread, before any band launches
         with_score = int(self.nonmax or not self.opencv_scores)
-        band = [wp.launch(_k.band_cpu, dim=1, device=d, record_cmd=True,
+        band = [wp.launch(kernels.band_cpu, dim=1, device=d, record_cmd=True,
                           inputs=[img, H, W, self.threshold, int(self.nonmax), self._rows, self._code, self._bits,
                                   self._wpr, self._dirty, self._dwpr, self._halo[2 * W * i: 2 * W * (i + 1)],
                                   self._scratch[nwt * i: nwt * (i + 1)], self._sync, T, with_score, self.capacity,
                                   self.keypoints, self._counts])
                 for i in range(T)]
-        gray = [wp.launch(_k.gray_cpu, dim=1, device=d, record_cmd=True,
+        gray = [wp.launch(kernels.gray_cpu, dim=1, device=d, record_cmd=True,
                           inputs=[self._gray, C, self._gray, y0 * W, y1 * W])
                 for y0, y1 in (parallel.bands(H, T) if C != 1 else [])]
         # the launches whose argument 0 is the frame (the gray conversion, or the bands of a gray frame)
@@ -203,7 +219,19 @@ class FastDetector:
         return img.flat
 
     def detect(self, frame) -> tuple[wp.array, wp.array]:
-        """Detect the corners of ``frame`` (the detector's shape, uint8); returns :attr:`keypoints`, :attr:`count`."""
+        """Detect the corners of a frame, with launches only (no host sync for a contiguous device frame).
+
+        Args:
+            frame: the detector's shape ``(H, W)`` / ``(H, W, C)``, uint8 (NumPy, ``wp.array`` or torch/DLPack).
+
+        Returns:
+            ``(keypoints, count)``: :attr:`keypoints` ``(capacity, 3)`` float32 and :attr:`count` ``(1,)`` int32,
+            the detector's own device arrays (valid up to ``count[0]`` rows, rewritten by the next detect).
+
+        Raises:
+            TypeError: a frame that is not uint8.
+            ValueError: a frame of another shape.
+        """
         self._run(self._frame(frame))
         return self.keypoints, self.count
 
@@ -223,29 +251,43 @@ class FastDetector:
                 step.launch()
             self._pending = False
             return
+        kernels = _k.KERNELS[()]
         img = flat
         if C != 1:
-            row_launch(_k.gray_rows, self._n, W, [flat, C, self._gray], d)
+            row_launch(kernels.gray_rows, self._n, W, [flat, C, self._gray], d)
             img = self._gray
         nonmax, with_score = int(self.nonmax), int(self.nonmax or not self.opencv_scores)
-        wp.launch(_k.score_pixels, dim=(H, W), inputs=[img, H, W, self.threshold, self._code], device=d)
-        wp.launch_tiled(_k.nms_count_tiled, dim=[H], block_dim=_k.BLOCK, device=d,
+        wp.launch(kernels.score_pixels, dim=(H, W), inputs=[img, H, W, self.threshold, self._code], device=d)
+        wp.launch_tiled(kernels.nms_count_tiled, dim=[H], block_dim=_k.BLOCK, device=d,
                         inputs=[self._code, H, W, nonmax, self._row_count])
-        wp.launch_tiled(_k.scan_rows_tiled, dim=[1], block_dim=_k.BLOCK, device=d,
+        wp.launch_tiled(kernels.scan_rows_tiled, dim=[1], block_dim=_k.BLOCK, device=d,
                         inputs=[self._row_count, H, self.capacity, self._row_off, self._counts])
-        wp.launch_tiled(_k.write_tiled, dim=[H], block_dim=_k.BLOCK, device=d,
+        wp.launch_tiled(kernels.write_tiled, dim=[H], block_dim=_k.BLOCK, device=d,
                         inputs=[self._code, H, W, nonmax, with_score, self._row_count, self._row_off, self.capacity,
                                 self.keypoints])
 
     def counts(self) -> tuple[int, int]:
-        """``(written, found)`` of the last :meth:`detect`, read back (a host sync)."""
+        """The counts of the last :meth:`detect`, read back (a host sync).
+
+        Returns:
+            ``(written, found)`` Python ints: the keypoint rows written (<= capacity) and the corners found.
+
+        Raises:
+            Nothing beyond Warp's copy errors.
+        """
         written, found = (int(v) for v in self._counts.numpy())
         return written, found
 
     def to_numpy(self) -> tuple[np.ndarray, int]:
-        """The last :meth:`detect`'s keypoints ``(n, 3)`` float32 (a copy) and the number of corners found.
+        """The last :meth:`detect`'s keypoints and the number of corners found, read back (a host sync).
 
         ``found > n`` only when the capacity overflowed; that also warns (a ``RelvisWarning``).
+
+        Returns:
+            ``(keypoints, found)``: ``(n, 3)`` float32 NumPy rows ``(x, y, score)`` (a copy) and a Python int.
+
+        Raises:
+            Nothing beyond Warp's copy errors (the overflow is a warning).
         """
         n, found = self.counts()
         _warn_overflow(found, n)
@@ -284,7 +326,14 @@ def fast(image, threshold: int = 20, nonmax: bool = True, *, max_keypoints: int 
     Returns:
         ``(keypoints, count)``: ``(n, 3)`` float32 rows ``(x, y, score)`` in row-major order, in the kind of
         ``image`` (on its device), and the number of corners found (an int; ``== n`` unless the capacity
-        overflowed). The count is read back, so this call syncs; :class:`FastDetector` does not.
+        overflowed). The count is read back, so this call syncs; :class:`FastDetector` does not. A variable-length
+        keypoint list, so no ``out=`` (:class:`FastDetector` keeps preallocated device buffers).
+
+    Raises:
+        TypeError: an image that is not uint8, a non-integer ``threshold`` or ``max_keypoints``, a flag that is not
+            a bool.
+        ValueError: a bad image shape, ``threshold`` outside [0, 255], ``max_keypoints`` < 1, arguments on different
+            devices.
     """
     img = Image("image", image, device=device, ndims=(3,), channels=CHANNELS, allow_2d=True)
     det = FastDetector(img.shape, threshold, nonmax, max_keypoints=max_keypoints, device=img.device,

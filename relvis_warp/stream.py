@@ -44,7 +44,19 @@ MAX_GRAPHS = 16
 
 
 def channel_names(order: str, channels: int) -> tuple[str, ...]:
-    """Colour names of a frame's channels: ``("gray",)`` for one channel, else by ``order`` (e.g. b, g, r)."""
+    """Colour names of a frame's channels: ``("gray",)`` for one channel, else by ``order`` (e.g. b, g, r).
+
+    Args:
+        order: the frames' channel order (``"bgr"``, ``"rgb"``, ``"bgra"``, ``"rgba"``; a fourth channel after
+            ``"bgr"`` / ``"rgb"`` is alpha).
+        channels: channels per pixel, 1, 3 or 4.
+
+    Returns:
+        A tuple of ``channels`` names.
+
+    Raises:
+        ValueError: an ``order`` that does not name ``channels`` channels.
+    """
     if channels == 1:
         return ("gray",)
     if channels == 4 and order in ("bgr", "rgb"):
@@ -57,14 +69,29 @@ def channel_names(order: str, channels: int) -> tuple[str, ...]:
 
 class Batch:
     """A flushed batch of results: :meth:`result` waits for its read-back and returns the columns (once; later
-    calls return the same dict)."""
+    calls return the same dict). Made by :meth:`FrameStream.flush`.
+
+    Args:
+        stage: the stream whose banks hold the batch.
+        bank: the read-back bank of the batch (0 or 1).
+        n: frames in the batch.
+        first: index of the batch's first frame since the start.
+        event: the CUDA event recorded after the read-back copies (None on the CPU).
+    """
 
     def __init__(self, stage: FrameStream, bank: int, n: int, first: int, event):
         self._stage, self._bank, self.n, self.first, self._event = stage, bank, n, first, event
         self._cols: dict[str, np.ndarray] | None = None
 
     def result(self) -> dict[str, np.ndarray]:
-        """The batch's columns (see :meth:`FrameStream.flush`), NumPy copies."""
+        """The batch's columns, waiting for their read-back (the first call; later calls return the same dict).
+
+        Returns:
+            A dict of NumPy copies, one column per result (see :meth:`FrameStream.flush`).
+
+        Raises:
+            Nothing beyond Warp's synchronisation errors.
+        """
         if self._cols is None:
             if self._event is not None:
                 wp.synchronize_event(self._event)
@@ -91,6 +118,7 @@ class FrameStream:
         threads: CPU only: the row bands of the pass and of FAST run side by side (default
             :func:`relvis_warp.cpu_threads`).
         device: where the stage runs (default :func:`relvis_warp.default_device`).
+
     Raises:
         ValueError, TypeError: a bad setting, naming it.
     """
@@ -220,12 +248,20 @@ class FrameStream:
         if self.fast:
             self._fast.detect(inp.reshape(self.shape))
             self._fast_n.detect(fp.view)
-        wp.launch(_k._record, dim=self._rec_dim, inputs=self._rec_inputs, device=self.device)
-        wp.launch(_k._advance, dim=1, inputs=[self._slot], device=self.device)
+        kernels = _k.KERNELS[()]
+        wp.launch(kernels.record, dim=self._rec_dim, inputs=self._rec_inputs, device=self.device)
+        wp.launch(kernels.advance, dim=1, inputs=[self._slot], device=self.device)
 
     def step(self, frame, samples=None) -> None:
-        """Process one frame ``(H, W, C)`` uint8 (host or device) with its ``samples`` ``(M,)`` (one value per map
-        axis, any float; NaN where unknown). Launches only: no host sync, no device allocation.
+        """Process one frame. Launches only: no host sync, no device allocation.
+
+        Args:
+            frame: ``(H, W, C)`` (or ``(H, W)`` for one channel) uint8, host or device.
+            samples: this frame's samples ``(M,)``, one value per map axis (any float; NaN where unknown); None
+                when ``n_maps`` is 0.
+
+        Returns:
+            None.
 
         Raises:
             RuntimeError: ``batch`` frames since the last :meth:`flush`.
@@ -297,6 +333,9 @@ class FrameStream:
             of the largest count), ``map_peak``/``map_peak_height`` ``(n, M, C)``, ``lam`` ``(n, M)`` (Eq. 55),
             ``green`` ``(n, M)`` counts and ``green_ratio`` (share of pixels), and with FAST ``fast_count`` and
             ``fast_count_nk`` ``(n,)`` (corners found on the frame and on N_k's view).
+
+        Raises:
+            Nothing beyond Warp's launch and copy errors (a bank's previous batch is read first, which may wait).
         """
         j = self._bank
         if self._outstanding[j] is not None:
@@ -327,7 +366,14 @@ class FrameStream:
         return out
 
     def read(self) -> dict[str, np.ndarray]:
-        """``flush().result()``: the columns of the frames since the last flush (a sync)."""
+        """``flush().result()``: the columns of the frames since the last flush (a sync).
+
+        Returns:
+            A dict of NumPy columns (see :meth:`flush`).
+
+        Raises:
+            Nothing beyond those of :meth:`flush`.
+        """
         return self.flush().result()
 
     def _columns(self, j: int, n: int, first: int) -> dict[str, np.ndarray]:
@@ -350,7 +396,14 @@ class FrameStream:
     # -- what the stage keeps for plots ------------------------------------------------------------------------
     def snapshot(self) -> None:
         """Keep device copies of the last frame, N_k's view and lambda (no sync); :meth:`snapshot_arrays` reads
-        them. Needs ``view=True`` (or FAST)."""
+        them. Needs ``view=True`` (or FAST).
+
+        Returns:
+            None.
+
+        Raises:
+            RuntimeError: no frame stepped yet, or a stage without N_k's view.
+        """
         if self._last_inp is None:
             raise RuntimeError("snapshot: no frame has been stepped yet")
         fp, d = self.pass_, self.device
@@ -364,9 +417,16 @@ class FrameStream:
         self._snap["index"] = self.frames - 1
 
     def snapshot_arrays(self) -> dict | None:
-        """The kept snapshot as host arrays: ``frame`` and ``N`` (N_k's uint8 view) ``(H, W, C)``, ``lam`` ``(M,)``,
-        ``maps`` ``(M, H, W, C)`` (Eq. 56, computed on the stage's device) or None, ``index`` (the frame). None if
-        :meth:`snapshot` was never called. Syncs."""
+        """The kept snapshot as host arrays (syncs).
+
+        Returns:
+            None if :meth:`snapshot` was never called, else a dict: ``frame`` and ``N`` (N_k's uint8 view)
+            ``(H, W, C)`` uint8, ``lam`` ``(M,)`` float64, ``maps`` ``(M, H, W, C)`` uint8 (Eq. 56, computed on the
+            stage's device) or None, ``index`` (the frame), ``channels`` (their names).
+
+        Raises:
+            Nothing beyond Warp's copy errors.
+        """
         if self._snap is None:
             return None
         s = self._snap
@@ -377,7 +437,15 @@ class FrameStream:
                 "maps": maps, "index": s["index"], "channels": self.channels}
 
     def first_frames(self) -> wp.array | None:
-        """The first ``min(keep_first, frames)`` frames ``(F, H, W, C)`` uint8 on the stage's device, or None."""
+        """The frames kept from the start.
+
+        Returns:
+            The first ``min(keep_first, frames)`` frames ``(F, H, W, C)`` uint8 on the stage's device (a view of its
+            buffer), or None (``keep_first=0`` or no frame yet).
+
+        Raises:
+            Nothing beyond Warp's own errors.
+        """
         if self._first is None or self.frames == 0:
             return None
         return self._first[: min(self.keep_first, self.frames)]

@@ -2,6 +2,7 @@
 
 import numpy as np
 import warp as wp
+
 from relvis_warp.kernels import swar as S
 
 
