@@ -217,7 +217,7 @@ def verify_fused(fp, host, smp, k, m) -> tuple[bool, str]:
         checks["view"] = np.array_equal(r["view"], view)
     if m:
         lam = F.sensor_intensity(smp[G - 2], smp[G - 1], device=dev)
-        lut = F.sensor_lut(lam, device=dev).numpy()
+        lut = F.sensor_lut(lam, device=dev)  # NumPy lam in, NumPy tables out
         maps = lut[:, last]  # the table lookup itself, in NumPy
         checks["lam"] = np.allclose(r["lam"], lam, rtol=1e-15, atol=0)
         checks["map_hist"] = np.array_equal(r["map_hist"], F.map_histograms(counts(last).astype(np.int64), lut,
@@ -258,7 +258,7 @@ def run_fused(args, device, torch, res, k, m, write_maps, write_view, knobs=None
                   "wp.copy (same bytes, graph)": (timer, copy_fn, args.reps, G)}
     if torch is not None and not knobs:
         try:
-            lut_np = F.sensor_lut(np.full(m, 1.5), device=device).numpy() if m else np.zeros((0, 256), np.uint8)
+            lut_np = F.sensor_lut(np.full(m, 1.5), device=device) if m else np.zeros((0, 256), np.uint8)
             step = torch_fused(torch, shape, k, lut_np, write_maps, write_view, str(device))
             tf = [wp.to_torch(f) for f in frames]
             tstate = {"i": 0}
@@ -298,19 +298,16 @@ def run_maps(args, device, torch, res, m):
     shape = (h, w, 3)
     host = scene(h, w)
     lam = np.linspace(0.5, 200.0, m)
-    lut = F.sensor_lut(lam, device=device)
+    lut = F.sensor_lut(wp.array(lam, dtype=wp.float64, device=device))  # device tables (wp.array in, out)
     imgs = [wp.array(f, dtype=wp.uint8, device=device) for f in host]
-    flats = [f.flatten() for f in imgs]
     outs = [wp.empty((m,) + shape, dtype=wp.uint8, device=device) for _ in range(G)]
-    outs2 = [o.reshape((m, host[0].size)) for o in outs]
-    row = shape[1] * shape[2]
 
     def seq():
         for i in range(G):
-            F._gather(flats[i], lut, outs2[i], row, device)
+            F.apply_lut(imgs[i], lut, out=outs[i])  # device arrays in and out: launches only
 
     replay, graph = replay_of(device, seq)
-    keep = {"imgs": imgs, "flats": flats, "outs": outs, "outs2": outs2, "lut": lut, "graph": graph, "replay": replay}
+    keep = {"imgs": imgs, "outs": outs, "lut": lut, "graph": graph, "replay": replay}
     n = host[0].size
     nbytes = (1 + m) * n
     copy_fn, copy_keep = copy_contender(device, nbytes // 2)
@@ -327,7 +324,7 @@ def run_maps(args, device, torch, res, m):
                   "wp.copy (same bytes, graph)": (timer, copy_fn, args.reps, G)}
     if torch is not None:
         try:
-            tl = torch.from_numpy(F.sensor_lut(lam, device=device).numpy()).to(torch.device(str(device)))
+            tl = torch.from_numpy(F.sensor_lut(lam, device=device)).to(torch.device(str(device)))
             ti = [wp.to_torch(f) for f in imgs]
             tt = {"i": 0}
 
