@@ -79,11 +79,7 @@ import warp as wp
 from . import swar as S
 from .registry import KernelTable
 
-__all__ = [
-    "BLOCK", "BORDER", "CPU_MODULE", "GRAY_B", "GRAY_G", "GRAY_R", "GRAY_SHIFT", "KERNELS", "VEC16I", "arc_score",
-    "chunk_cpu", "clear_row", "corner_code", "corner_codes", "ctz", "fetch_add", "full_test", "gray_span", "key_score",
-    "kept", "nms_row_cpu", "nms_value", "quarter_test", "score_row_cpu", "screen_row", "store_codes", "write_cpu",
-]
+__all__ = ["BLOCK", "BORDER", "CPU_MODULE", "GRAY_B", "GRAY_G", "GRAY_R", "GRAY_SHIFT", "KERNELS"]
 
 # -O3 for the CPU backend too (its default is -O2)
 wp.set_module_options({"optimization_level": 3, "enable_backward": False})

@@ -19,7 +19,7 @@ import warp as wp
 from . import swar as S
 from .registry import KernelTable
 
-__all__ = ["ACC_TYPES", "KERNELS", "STATE_SIZE", "VEC4UL", "absdiff", "magic16", "mean16", "mean32", "window_advance"]
+__all__ = ["ACC_TYPES", "KERNELS", "STATE_SIZE", "magic16", "mean16", "mean32", "window_advance"]
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
 wp.set_module_options({"optimization_level": 3})

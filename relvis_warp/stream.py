@@ -77,6 +77,9 @@ class Batch:
         n: frames in the batch.
         first: index of the batch's first frame since the start.
         event: the CUDA event recorded after the read-back copies (None on the CPU).
+
+    Raises:
+        Nothing beyond Python's own errors (it only keeps its arguments).
     """
 
     def __init__(self, stage: FrameStream, bank: int, n: int, first: int, event):
