@@ -125,7 +125,7 @@ def test_fused_pass(benchmark, bench_device, res, frames):
 def test_fused_composition_cpu(benchmark, res, frames):
     """The same per-frame work as a user would compose it on the CPU (OpenCV + NumPy: :func:`_composition`)."""
     pytest.importorskip("cv2")
-    step = _composition(frames, K, F.sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu").numpy())
+    step = _composition(frames, K, F.sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu"))
     step()
     n = frames[0].size
     _info(benchmark, "fused pass", res, "cpu", "cv2 + numpy composition", bytes_fused(*frames.shape[1:], K, MAPS), n)
@@ -138,7 +138,7 @@ def test_fused_composition_torch(benchmark, bench_device, res, frames):
         pytest.skip("the CPU baseline is the OpenCV composition")
     torch = torch_or_skip(bench_device)
     dev = [torch.from_numpy(f).cuda() for f in frames]
-    luts = F.sensor_lut(np.array([1.0, 2.0, 3.0]), device=bench_device).numpy()
+    luts = F.sensor_lut(np.array([1.0, 2.0, 3.0]), device=bench_device)
     comp = torch_composition(torch, frames.shape[1:], K, luts, dev[0].device)
     comp(dev[0])  # the first frame's difference is with itself
     it = iter(range(1, 1 << 62))
@@ -201,7 +201,7 @@ def interleaved(configs=tuple(CONFIGS), threads=(1, 2), rounds=15, content="real
                 fr = np.stack([np.roll(base, 3 * i, axis=1) // 2 + rng.integers(0, 64, size=shape, dtype=np.uint8)
                                for i in range(6)])
             lam = np.linspace(0.5, 200.0, m)
-            luts = F.sensor_lut(lam, device="cpu").numpy()
+            luts = F.sensor_lut(lam, device="cpu")
             dev = [wp.array(f, dtype=wp.uint8, device="cpu") for f in fr]
             smp = [wp.array(lam * (1.0 + 0.01 * i), dtype=wp.float64, device="cpu") for i in range(6)]
             contenders = {}

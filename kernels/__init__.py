@@ -15,6 +15,6 @@ One registration style, in every module:
 
 The public layer reaches a kernel only as ``KERNELS[key].name``. Helpers used by more than one module live once:
 :mod:`.common` (``FLOATS``, flat batch indexing ``flat_index``, the check kernels' ``count_invalid``,
-NaN-filled matrices ``KERNELS[T].nan_m33`` / ``nan_m44``), :mod:`.swar` (byte lanes in a uint64),
+NaN-filled matrices ``KERNELS[T].nan_m33`` / ``nan_m44``), :mod:`.swar` (byte lanes in a uint64; the raw loads and stores of the CPU loops),
 :mod:`.superimpose` (the Eq. 48 window bookkeeping), :mod:`.sensor_map` (the strict-green test, map histograms).
 """

@@ -14,6 +14,7 @@ from .corners import FastDetector, default_capacity, fast
 from .frames import (
     FramePass,
     Superimposer,
+    apply_lut,
     green_ratio,
     map_histograms,
     sensor_intensities,
@@ -81,7 +82,7 @@ __all__ = [
     "path_matrices", "characteristic_polynomials", "direction_matrices", "direction_polynomials", "metric_product",
     "metric_surface", "metric_grid", "metric_surface_grid", "printed_polynomials", "compare_printed",
     "superimpose", "Superimposer", "FramePass", "sensor_intensity", "sensor_intensities", "sensor_lut", "sensor_map",
-    "map_histograms", "green_ratio", "parabolic_mask", "apply_mask", "histogram", "histogram_peaks",
+    "apply_lut", "map_histograms", "green_ratio", "parabolic_mask", "apply_mask", "histogram", "histogram_peaks",
     "fast", "FastDetector", "default_capacity",
     "intrinsics", "intrinsics_from_pixels", "projection", "project_points", "sensor_projection", "projection4d",
 ]

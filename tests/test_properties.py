@@ -259,7 +259,7 @@ def test_accumulator_histogram_equals_numpy(device, data, dt, bins):
 @given(img=images(), lam=hnp.arrays(np.float64, st.integers(1, 5),
                                     elements=st.floats(0, 255, allow_nan=False, width=64)))
 def test_sensor_map_is_its_table(device, img, lam):
-    lut = F.sensor_lut(lam, device=device).numpy()
+    lut = F.sensor_lut(lam, device=device)
     maps = F.sensor_map(img, lam, device=device)
     assert maps.shape == (len(lam),) + img.shape and maps.dtype == np.uint8
     np.testing.assert_array_equal(maps, lut[:, img])

@@ -377,7 +377,7 @@ def cv2_composition(cv2, shape, k: int, luts: np.ndarray):
         cv2: the ``cv2`` module.
         shape: the frames' shape (H, W, 3), BGR.
         k: the window (k >= 2).
-        luts: the maps' tables, (m, 256) uint8 (``sensor_lut(...).numpy()``).
+        luts: the maps' tables, (m, 256) uint8 (``sensor_lut(...)`` of a NumPy array).
 
     Returns:
         ``step(frame) -> (histograms, green counts)``.
@@ -688,7 +688,7 @@ def sensor_spec(ctx: Context, label: str, h: int, w: int, m: int) -> Spec:
     frames, host, ring = _device_frames(ctx, h, w)
     out = wp.empty((m, *shape), dtype=wp.uint8, device=ctx.device)
     lam = np.linspace(0.5, 200.0, m)
-    luts = sensor_lut(lam, device="cpu").numpy().copy()
+    luts = sensor_lut(lam, device="cpu").copy()
 
     def step(i):
         sensor_map(frames[i % ring], lam, out=out)
@@ -767,7 +767,7 @@ def fused_spec(ctx: Context, label: str, h: int, w: int) -> Spec:
     fp, frames, host, ring, state, step = _fused_setup(ctx, h, w)
     shape = fp.shape
     n = fp.n
-    luts = sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu").numpy().copy()
+    luts = sensor_lut(np.array([1.0, 2.0, 3.0]), device="cpu").copy()
     baseline, how = None, "none"
     if ctx.baselines:
         if ctx.cuda and ctx.torch is not None:
