@@ -218,8 +218,9 @@ def test_tiled_kernel_with_real_blocks_on_cpu(rng):
     the CPU with Warp's multi-lane CPU blocks, so a machine without a GPU checks it too."""
     import importlib
 
-    from relvis_warp._arrays import wp_scalar
     from relvis_warp.kernels import histograms as K
+
+    from relvis_warp._arrays import wp_scalar
 
     H = importlib.import_module("relvis_warp.histograms")  # the module (the package exports `histogram`, the function)
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import warp as wp
-
 from relvis_warp.kernels import swar as S
 
 

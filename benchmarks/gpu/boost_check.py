@@ -30,10 +30,10 @@ import time
 
 import numpy as np
 import warp as wp
+from relvis_warp.kernels.lorentz import KERNELS
 
 import relvis_warp as rv
 from relvis_warp import launch_plan
-from relvis_warp.kernels.lorentz import KERNELS
 
 BETA = (0.3, -0.4, 0.5)
 ANGLES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
