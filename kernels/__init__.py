@@ -14,7 +14,10 @@ One registration style, in every module:
   one module); no ``@wp.kernel`` lives at module level, and nothing outside a module touches its ``_private`` names.
 
 The public layer reaches a kernel only as ``KERNELS[key].name``. Helpers used by more than one module live once:
-:mod:`.common` (``FLOATS``, flat batch indexing ``flat_index``, the check kernels' ``count_invalid``,
-NaN-filled matrices ``KERNELS[T].nan_m33`` / ``nan_m44``), :mod:`.swar` (byte lanes in a uint64; the raw loads and stores of the CPU loops),
-:mod:`.superimpose` (the Eq. 48 window bookkeeping), :mod:`.sensor_map` (the strict-green test, map histograms).
+
+* :mod:`.common`: ``FLOATS``, flat batch indexing ``flat_index``, the check kernels' ``count_invalid``, NaN-filled
+  matrices ``KERNELS[T].nan_m33`` / ``nan_m44``;
+* :mod:`.swar`: byte lanes in a uint64, and the raw loads and stores of the CPU loops;
+* :mod:`.superimpose`: the Eq. 48 window bookkeeping (``window_advance``);
+* :mod:`.sensor_map`: the strict-green test (``strict_green``) and map histograms (``map_hist_zero/add``).
 """
