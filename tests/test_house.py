@@ -185,6 +185,8 @@ def test_kernel_modules_register_one_way(name):
 def test_no_attribute_shadows_a_submodule(package):
     pkg = importlib.import_module(package)
     for info in pkgutil.iter_modules(pkg.__path__):
+        if info.name == "__main__":
+            continue  # running it is its job
         sub = importlib.import_module(f"{package}.{info.name}")
         assert getattr(pkg, info.name) is sub, f"{package}.{info.name} is not the submodule"
 
@@ -285,20 +287,20 @@ def test_product_text_cites_no_issue_numbers(name):
 
 def _layout() -> str:
     text = (ROOT / "README.md").read_text()
-    m = re.search(r"^## Layout\n+```\n(.*?)\n```", text, re.S | re.M)
+    m = re.search(r"^## Layout\n.*?^```\n(.*?)\n```", text, re.S | re.M)
     assert m, "README.md has no Layout block"
     return m.group(1)
 
 
 def test_readme_layout_names_every_module():
     block = _layout()
-    named = set(re.findall(r"[\w/]+\.py\b", block))
-    names = {p.split("/")[-1] for p in named}
+    names = {p.split("/")[-1] for p in re.findall(r"[\w/]+\.py\b", block)}
+    first = {line.split()[0] for line in block.splitlines() if line.strip()}  # one line a module: its name first
     missing = sorted(str(p.relative_to(ROOT)) for p in MODULES.values()
-                     if p.name != "__init__.py" and p.name not in names)
+                     if p.name != "__init__.py" and p.name not in first)
     assert missing == []
     for package in PACKAGES - {"relvis_warp", "relvis_warp.kernels"}:
-        assert f"{package.rpartition('.')[2]}/" in block, f"{package} is not in the Layout"
+        assert f"{package.rpartition('.')[2]}/" in first, f"{package} is not in the Layout"
     files = {p.name for p in ROOT.rglob("*.py") if ".git" not in p.parts}
     assert sorted(names - files) == [], "the Layout names modules that do not exist"
 
