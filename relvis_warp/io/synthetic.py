@@ -436,8 +436,9 @@ class SyntheticScene:
         self._posts_per_side = max(1, int(np.floor((z_end + VIEW_RANGE - self.post_start) / self.post_spacing)) + 1)
         # the truth is computed on demand (per frame for rendering): nothing here is per frame or per post
         self.truth = SyntheticTruth(self)
+        self._kernels = _r.KERNELS[()]  # the renderer: Scene, View, render_rows
         self._scene = self._make_scene()
-        self._view = _r.View()
+        self._view = self._kernels.View()
         self._no_labels = wp.empty(0, dtype=wp.uint8, device=self.device)
         self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="relvis-render") \
             if self.threads > 1 else None
@@ -676,8 +677,8 @@ class SyntheticScene:
     # --------------------------------------------------------------------------------------------------------------
     # rendering
 
-    def _make_scene(self) -> _r.Scene:
-        s = _r.Scene()
+    def _make_scene(self):
+        s = self._kernels.Scene()
         s.width, s.height = self.width, self.height
         s.fx, s.fy, s.cx, s.cy = self.fx, self.fy, self.cx, self.cy
         s.seed = self.seed & 0x7FFFFFFF
@@ -770,13 +771,13 @@ class SyntheticScene:
             self._launch_rows(args, 0)
         else:
             n = self.width * self.height
-            wp.launch(_r._render_rows, dim=n, inputs=[*args, 0, 1, n, 1], device=self.device)
+            wp.launch(self._kernels.render_rows, dim=n, inputs=[*args, 0, 1, n, 1], device=self.device)
         return out
 
     def _launch_rows(self, args, j: int) -> None:
         """CPU: rows j, j + threads, ... of the frame, a row per Warp thread."""
         w, h, k = self.width, self.height, self.threads
-        wp.launch(_r._render_rows, dim=(h - j + k - 1) // k, inputs=[*args, j * w, k * w, h * w, w],
+        wp.launch(self._kernels.render_rows, dim=(h - j + k - 1) // k, inputs=[*args, j * w, k * w, h * w, w],
                   device=self.device)
 
     def label_image(self, i: int) -> np.ndarray:
