@@ -179,12 +179,21 @@ def _read_records(out: str, path: str | None = None) -> dict[str, np.ndarray]:
 
         t = pq.read_table(path)
         return {n: t.column(n).to_numpy(zero_copy_only=False) for n in t.column_names}
-    import csv
+    from .errors import InputError
+    from .io.table import read_table
 
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) if r[k] not in ("True", "False") else r[k] == "True" for r in rows])
-            for k in (rows[0] if rows else {})}
+    table = read_table(path, strip_hash=False)
+    cols = {}
+    for i, name in enumerate(table.header):
+        cells = table.column(i)
+        if all(c in ("True", "False") for c in cells):
+            cols[name] = np.array([c == "True" for c in cells])
+            continue
+        try:
+            cols[name] = table.floats(i)  # an empty cell (a value that can be absent) is NaN
+        except InputError:
+            cols[name] = np.array(cells)  # a text column
+    return cols
 
 
 def stream_plots(out: str, summary, snap: dict | None, records: str | None = None) -> list[str]:

@@ -35,24 +35,24 @@ Sensors that hold their value between updates (x-io's magnetometer updates at ab
 are kept as recorded: no rows are dropped; ``provenance["updates"][sensor]`` gives the measured update rate
 and the fraction of rows that repeat the previous row, and ``provenance["notes"]`` says so in words.
 
-Timestamps are parsed exactly (decimal strings to integer nanoseconds, no float64 round trip), so epoch
-nanoseconds (ASL/EuRoC) and decimal seconds (x-io) keep every digit. A 100k-row, 7-column file reads in about
-0.5 s (the csv module and one float() per cell; no pandas); a slower per-cell path only runs to locate a bad cell.
+Files are read by :func:`relvis_warp.io.table.read_table` (the CSV rules, line numbers and reading-level errors
+are its own). Timestamps are parsed exactly (decimal strings to integer nanoseconds, no float64 round trip), so
+epoch nanoseconds (ASL/EuRoC) and decimal seconds (x-io) keep every digit. A 100k-row, 7-column file reads in about
+0.1 s with pyarrow's CSV reader (the ``stream`` extra) and 0.5 s without (the csv module and one ``float()`` per
+cell); a slower per-cell path only runs to locate a bad cell.
 """
 
 from __future__ import annotations
 
 import copy
-import csv
-import decimal
 import math
-import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InputError, warn
+from .table import TIME_UNITS, Table, read_header, read_table
 
 __all__ = [
     "AXES",
@@ -81,9 +81,6 @@ FORMATS = ("asl", "phone", "xio", "csv")
 
 STANDARD_GRAVITY = 9.80665
 """m/s^2 per g (the standard gravity, exact by definition), used for accelerometers that log in g."""
-
-TIME_UNITS = {"s": 9, "ms": 6, "us": 3, "ns": 0}
-"""Time unit -> power of ten that turns it into nanoseconds."""
 
 SENSOR_UNITS = {
     "gyro": {"rad/s": 1.0, "deg/s": math.pi / 180.0},
@@ -255,176 +252,6 @@ def _as_int(x, name: str) -> int:
     return int(x)
 
 
-# --------------------------------------------------------------------------------------------------------------
-# reading CSV tables
-
-
-@dataclass
-class _Table:
-    path: str
-    header: list[str]
-    rows: list[list[str]]
-    lines: np.ndarray  # 1-based line number of each row
-    truncated: int = 0  # short last rows dropped
-
-
-def _read_table(path, delimiter: str = ",", *, strip_hash: bool = True) -> _Table:
-    """Header and data rows of a delimited text file, with line numbers; errors for unreadable/empty files."""
-    if not isinstance(delimiter, str) or len(delimiter) != 1:
-        raise InputError("delimiter must be a single character", value=delimiter)
-    try:
-        p = os.fspath(path)
-    except TypeError:
-        raise InputError("expected a file path", value=path) from None
-    if not os.path.exists(p):
-        raise InputError("no such file", path=p)
-    if os.path.isdir(p):
-        raise InputError("is a directory, not a file", path=p)
-    header, rows, lines = None, [], []
-    reader = None
-    try:
-        with open(p, encoding="utf-8-sig", newline="") as f:
-            reader = csv.reader(f, delimiter=delimiter)
-            for row in reader:
-                if not row or (not row[0].strip() and not any(c.strip() for c in row)):
-                    continue  # blank line
-                if header is None:
-                    header = [c.strip() for c in row]
-                    if strip_hash:
-                        header[0] = header[0].lstrip("#").strip()
-                    continue
-                rows.append(row)
-                lines.append(reader.line_num)
-    except UnicodeDecodeError:
-        raise InputError("cannot read: not UTF-8 text (a binary file?)", path=p) from None
-    except csv.Error as e:
-        line = reader.line_num if reader else None
-        raise InputError(f"cannot read: malformed CSV ({e})", path=p, line=line) from None
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", path=p) from None
-    if header is None:
-        raise InputError("empty file: no header line", path=p)
-    while header and not header[-1]:
-        header.pop()  # a trailing delimiter on the header line
-    if not rows:
-        raise InputError(f"no data rows after the header ({', '.join(header)})", path=p)
-    table = _Table(p, header, rows, np.asarray(lines, dtype=np.int64))
-    _check_field_counts(table)
-    return table
-
-
-def _check_field_counts(table: _Table) -> None:
-    n = len(table.header)
-    lens = np.fromiter((len(r) for r in table.rows), dtype=np.int64, count=len(table.rows))
-    for i in np.flatnonzero(lens != n):
-        row = table.rows[i]
-        if len(row) > n and not any(c.strip() for c in row[n:]):
-            table.rows[i] = row[:n]  # trailing empty fields
-            continue
-        if len(row) < n and i == len(table.rows) - 1:
-            continue  # handled below: a cut-off last line
-        raise InputError(f"expected {n} fields (as in the header), found {len(row)}",
-                         path=table.path, line=int(table.lines[i]))
-    if lens[-1] < n:
-        line = int(table.lines[-1])
-        table.rows.pop()
-        table.lines = table.lines[:-1]
-        table.truncated = 1
-        if not table.rows:
-            raise InputError(f"no complete data rows (line {line} has {lens[-1]} of {n} fields)", path=table.path)
-
-
-def _find_columns(table: _Table, wanted: Mapping[str, str], key=None) -> dict[str, int]:
-    """Canonical name -> field index for the header names in ``wanted``; errors name every missing one."""
-    key = key or (lambda s: s)
-    index: dict[str, int] = {}
-    for i, h in enumerate(table.header):
-        k = key(h)
-        if k in index:
-            index[k] = -1  # ambiguous
-        else:
-            index[k] = i
-    found, missing = {}, []
-    for canon, name in wanted.items():
-        i = index.get(key(name))
-        if i is None:
-            missing.append(name)
-        elif i < 0:
-            raise InputError("column appears more than once in the header", path=table.path, column=name)
-        else:
-            found[canon] = i
-    if missing:
-        raise InputError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(map(repr, missing))} "
-                         f"(header: {', '.join(table.header)})", path=table.path)
-    return found
-
-
-def _column(table: _Table, i: int) -> list[str]:
-    return [r[i] for r in table.rows]
-
-
-def _parse_float(table: _Table, i: int) -> np.ndarray:
-    """Column ``i`` as float64; empty cells are NaN; a non-number raises naming line, column and value."""
-    col = _column(table, i)
-    try:
-        return np.fromiter(map(float, col), dtype=np.float64, count=len(col))
-    except ValueError:
-        pass
-    out = np.empty(len(col), dtype=np.float64)
-    for j, s in enumerate(col):
-        s2 = s.strip()
-        if not s2:
-            out[j] = np.nan
-            continue
-        try:
-            out[j] = float(s2)
-        except ValueError:
-            raise InputError("not a number", path=table.path, line=int(table.lines[j]),
-                             column=table.header[i], value=s) from None
-    return out
-
-
-# unbounded exponents: a cell such as 1e999999999 stays a (finite, out of range) number, not an Infinity
-_DEC_CTX = decimal.Context(prec=60, Emax=decimal.MAX_EMAX, Emin=decimal.MIN_EMIN, traps=[decimal.InvalidOperation])
-
-
-def _parse_time(table: _Table, i: int, unit: str) -> tuple[np.ndarray, np.ndarray]:
-    """Column ``i`` as exact int64 nanoseconds and a mask of the cells that held a finite time."""
-    exp = TIME_UNITS[unit]
-    col = _column(table, i)
-    n = len(col)
-    if exp == 0:
-        try:
-            return np.fromiter(map(int, col), dtype=np.int64, count=n), np.ones(n, dtype=bool)
-        except (ValueError, OverflowError):
-            pass
-    out = np.zeros(n, dtype=np.int64)
-    ok = np.ones(n, dtype=bool)
-    lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
-    for j, s in enumerate(col):
-        s2 = s.strip()
-        if not s2:
-            ok[j] = False
-            continue
-        try:
-            d = _DEC_CTX.create_decimal(s2)
-        except decimal.InvalidOperation:
-            raise InputError("not a number", path=table.path, line=int(table.lines[j]),
-                             column=table.header[i], value=s) from None
-        if not d.is_finite():
-            ok[j] = False
-            continue
-        # int64 ns have at most 19 digits: a larger exponent would overflow the context (Infinity) or build a
-        # huge integer, so it is out of range before any conversion
-        v = None if d and d.adjusted() + exp > 19 else int(
-            d.scaleb(exp, _DEC_CTX).to_integral_value(decimal.ROUND_HALF_EVEN, _DEC_CTX))
-        if v is None or not lo <= v <= hi:
-            raise InputError(f"time out of the int64 nanosecond range (unit {unit!r})", path=table.path,
-                             line=int(table.lines[j]), column=table.header[i], value=s)
-        out[j] = v
-    return out, ok
-
-
 def _check_units(units: Mapping[str, str] | None) -> dict[str, str]:
     out = dict(_SI)
     for k, v in (units or {}).items():
@@ -449,7 +276,7 @@ def _conversion(kind: str, unit: str) -> str:
     return f"{unit} -> {si} (x{text})"
 
 
-def _build_log(table: _Table, cols: dict[str, int], units: dict[str, str], fmt: str) -> ImuLog:
+def _build_log(table: Table, cols: dict[str, int], units: dict[str, str], fmt: str) -> ImuLog:
     """Parse, convert, drop/sort/deduplicate with warnings, and wrap in an ImuLog with provenance."""
     path = table.path
     sensors = [s for s in SENSORS if f"{s}_x" in cols]
@@ -459,7 +286,7 @@ def _build_log(table: _Table, cols: dict[str, int], units: dict[str, str], fmt: 
         "columns": {k: table.header[i] for k, i in cols.items()},
         "units": {k: units[k] for k in ["t", *sensors]},
         "conversions": {k: _conversion(k, units[k]) for k in ["t", *sensors]},
-        "rows_read": len(table.rows) + table.truncated,
+        "rows_read": len(table) + table.truncated,
         "rows_dropped_truncated": table.truncated,
         "rows_dropped_nan": 0,
         "rows_dropped_duplicate": 0,
@@ -475,10 +302,10 @@ def _build_log(table: _Table, cols: dict[str, int], units: dict[str, str], fmt: 
     if table.truncated:
         _warn(f"{path}: the last line is cut off ({len(table.header)} fields expected); dropped it")
 
-    t, t_ok = _parse_time(table, cols["t"], units["t"])
+    t, t_ok = table.times(cols["t"], units["t"])
     data = {}
     for s in sensors:
-        v = np.stack([_parse_float(table, cols[f"{s}_{c}"]) for c in "xyz"], axis=1)
+        v = np.stack([table.floats(cols[f"{s}_{c}"]) for c in "xyz"], axis=1)
         factor = SENSOR_UNITS[s][units[s]]
         data[s] = v * factor if factor != 1.0 else v
     lines = table.lines
@@ -572,8 +399,8 @@ def read_asl_imu(path) -> ImuLog:
     a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]``; columns are matched by the name before the
     bracket, so spacing inside the unit brackets does not matter. Bad-input policies: see the module docstring.
     """
-    table = _read_table(path)
-    cols = _find_columns(table, _ASL_COLUMNS, key=_asl_key)
+    table = read_table(path)
+    cols = table.find_columns(_ASL_COLUMNS, key=_asl_key)
     return _build_log(table, cols, _check_units(None), "asl")
 
 
@@ -582,8 +409,8 @@ def read_phone_imu(path) -> ImuLog:
 
     Bad-input policies: see the module docstring.
     """
-    table = _read_table(path)
-    cols = _find_columns(table, _PHONE_COLUMNS)
+    table = read_table(path)
+    cols = table.find_columns(_PHONE_COLUMNS)
     return _build_log(table, cols, _check_units(None), "phone")
 
 
@@ -596,11 +423,11 @@ def read_xio_imu(path) -> ImuLog:
     in between: rows are kept, and ``provenance["updates"]["mag"]`` / ``provenance["notes"]`` report it.
     Bad-input policies: see the module docstring.
     """
-    table = _read_table(path)
+    table = read_table(path)
     wanted = dict(_XIO_COLUMNS)
     if any(n in table.header for n in _XIO_MAG.values()):
         wanted.update(_XIO_MAG)  # all three, or a missing-column error for the rest
-    cols = _find_columns(table, wanted)
+    cols = table.find_columns(wanted)
     units = _check_units({"t": "s", "gyro": "deg/s", "accel": "g", "mag": "uT"})
     return _build_log(table, cols, units, "xio")
 
@@ -623,8 +450,8 @@ def read_csv_imu(path, columns: Mapping[str, str], units: Mapping[str, str] | No
     """
     _check_column_keys(columns)
     u = _check_units(units)
-    table = _read_table(path, delimiter)
-    cols = _find_columns(table, {k: str(v).strip().lstrip("#").strip() for k, v in columns.items()})
+    table = read_table(path, delimiter)
+    cols = table.find_columns({k: str(v).strip().lstrip("#").strip() for k, v in columns.items()})
     return _build_log(table, cols, u, "csv")
 
 
@@ -699,24 +526,7 @@ def detect_imu_format(path) -> str:
     Raises:
         InputError: the file cannot be read, or the header matches none (use ``format="csv"`` with columns).
     """
-    p = os.fspath(path)
-    if not os.path.isfile(p):
-        _read_table(p)  # raises the right error for missing files and directories
-    try:
-        with open(p, encoding="utf-8-sig", newline="") as f:
-            first = ""
-            for line in f:
-                if line.strip():
-                    first = line
-                    break
-    except UnicodeDecodeError:
-        raise InputError("cannot read: not UTF-8 text (a binary file?)", path=p) from None
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", path=p) from None
-    if not first:
-        raise InputError("empty file: no header line", path=p)
-    header = [c.strip() for c in next(csv.reader([first]))]
-    header[0] = header[0].lstrip("#").strip()
+    header = read_header(path)
     names = set(header)
     if set(_PHONE_COLUMNS.values()) <= names:
         return "phone"
@@ -725,7 +535,7 @@ def detect_imu_format(path) -> str:
     if set(_ASL_COLUMNS.values()) <= {_asl_key(h) for h in header}:
         return "asl"
     raise InputError(f"cannot tell the IMU format from the header ({', '.join(header)}); pass format= one of "
-                     f"{', '.join(FORMATS)} (csv with columns=)", path=p)
+                     f"{', '.join(FORMATS)} (csv with columns=)", path=path)
 
 
 def read_imu(path, format: str = "auto", **kw) -> ImuLog:

@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, warn
-from .imu import ImuLog, _find_columns, _parse_time, _read_table, expand_axes
+from .imu import ImuLog, expand_axes
+from .table import Table, read_table
 
 __all__ = ["FRAME_REFERENCES", "Alignment", "StreamAligner", "align", "frame_timestamps_from_csv"]
 
@@ -281,12 +282,12 @@ FRAME_REFERENCES = ("start", "exposure_mid", "frame_mid")
 """Which instant of a frame :func:`frame_timestamps_from_csv` returns (see there)."""
 
 
-def _frame_numbers(table, i: int) -> np.ndarray:
+def _frame_numbers(table: Table, i: int) -> np.ndarray:
     """Column ``i`` as int64 frame numbers: whole numbers >= 0 written as integers, else an InputError at the cell
     (read as a time, ``1.5`` would be rounded to frame 2)."""
-    out = np.empty(len(table.rows), dtype=np.int64)
-    for j, row in enumerate(table.rows):
-        text = row[i].strip()
+    out = np.empty(len(table), dtype=np.int64)
+    for j, cell in enumerate(table.column(i)):
+        text = cell.strip()
         try:
             v = int(text) if text.isascii() else None  # int() also reads '١٢' and '1_2'
         except ValueError:
@@ -299,7 +300,7 @@ def _frame_numbers(table, i: int) -> np.ndarray:
             else:
                 problem = "not a frame number (a whole number >= 0)"
             raise InputError(problem, path=table.path, line=int(table.lines[j]), column=table.header[i],
-                             value=row[i])
+                             value=cell)
         out[j] = v
     return out
 
@@ -324,20 +325,20 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
     """
     if reference not in FRAME_REFERENCES:
         raise InputError(f"unknown frame time reference {reference!r}; expected one of {', '.join(FRAME_REFERENCES)}")
-    table = _read_table(path)
+    table = read_table(path)
     wanted = {"t": "timestamp_ns", "n": "frame_number"}
     if reference != "start":
         wanted["exposure"] = "exposure_ns"
     if reference == "frame_mid":
         wanted["readout"] = "readout_ns"
-    cols = _find_columns(table, wanted)
+    cols = table.find_columns(wanted)
 
     def ints(key):
-        v, ok = _parse_time(table, cols[key], "ns")
+        v, ok = table.times(cols[key], "ns")
         if not ok.all():
             j = int(np.flatnonzero(~ok)[0])
             raise InputError("missing or non-finite value", path=table.path, line=int(table.lines[j]),
-                             column=wanted[key], value=table.rows[j][cols[key]])
+                             column=wanted[key], value=table.cell(j, cols[key]))
         return v
 
     def plus(t, offset, key):
@@ -347,7 +348,7 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
         if over.size:
             j = int(over[0])
             raise InputError(f"timestamp plus {key} is out of the int64 nanosecond range", path=table.path,
-                             line=int(table.lines[j]), column=wanted[key], value=table.rows[j][cols[key]])
+                             line=int(table.lines[j]), column=wanted[key], value=table.cell(j, cols[key]))
         return t + offset
 
     t = ints("t")
@@ -361,13 +362,13 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
         j = int(bad[0]) + 1
         raise InputError(f"frame timestamps must be strictly increasing; {bad.size} steps are not "
                          f"({t[j - 1]} -> {t[j]}, reference {reference!r})", path=table.path,
-                         line=int(table.lines[j]), column="timestamp_ns", value=table.rows[j][cols["t"]])
+                         line=int(table.lines[j]), column="timestamp_ns", value=table.cell(j, cols["t"]))
     order = np.argsort(num, kind="stable")
     rep = np.flatnonzero(num[order][1:] == num[order][:-1])
     if rep.size:
         j = int(max(order[rep[0]], order[rep[0] + 1]))
         raise InputError(f"frame number repeats ({rep.size} repeats)", path=table.path,
-                         line=int(table.lines[j]), column="frame_number", value=table.rows[j][cols["n"]])
+                         line=int(table.lines[j]), column="frame_number", value=table.cell(j, cols["n"]))
     if table.truncated:
         warn(f"{table.path}: the last line is cut off ({len(table.header)} fields expected); dropped it")
     return num, t

@@ -58,7 +58,6 @@ cannot be opened or read) or :class:`~relvis_warp.errors.InputError` (bad conten
 
 from __future__ import annotations
 
-import csv
 import decimal
 import heapq
 import math
@@ -72,6 +71,7 @@ import numpy as np
 
 from ..errors import InputError, SourceError, warn
 from .sync import frame_timestamps_from_csv
+from .table import read_table
 
 __all__ = [
     "BACKENDS",
@@ -701,36 +701,21 @@ def _parse_int(text: str, *, path, line, column) -> int:
 def _read_sequence_csv(csv_path: str) -> tuple[list[int], list[str]]:
     """``(timestamps, file names)`` of a ``#timestamp [ns],filename`` CSV; comment lines start with ``#``, and the
     first line may be a header without one."""
+    table = read_table(csv_path, header=False, error=SourceError)
     stamps, names = [], []
-    reader = None
-    try:
-        with open(csv_path, newline="", encoding="utf-8") as f:
-            reader = csv.reader(f)
-            first, end = True, 0
-            for row in reader:
-                line, end = end + 1, reader.line_num  # where the row starts (a quoted cell may span lines)
-                if not row or not "".join(row).strip():
-                    continue
-                was_first, first = first, False
-                if row[0].lstrip().startswith("#"):
-                    continue
-                if len(row) < 2:
-                    raise InputError("expected 'timestamp [ns],filename'", path=csv_path, line=line,
-                                     value=",".join(row))
-                if was_first and not row[0].strip().lstrip("-").isdigit():
-                    continue  # a header without '#' (only as the first line: later, a damaged row is an error)
-                t = _parse_int(row[0], path=csv_path, line=line, column="timestamp [ns]")
-                if stamps and t <= stamps[-1]:
-                    raise InputError(f"timestamps do not increase: {t} after {stamps[-1]}", path=csv_path,
-                                     line=line)
-                stamps.append(t)
-                names.append(row[1].strip())
-    except UnicodeDecodeError as e:
-        raise InputError(f"not UTF-8 text ({e.reason})", path=csv_path) from None
-    except csv.Error as e:
-        raise InputError(f"malformed CSV ({e})", path=csv_path, line=reader.line_num if reader else None) from None
-    except OSError as e:
-        raise SourceError(f"cannot read it: {e.strerror}", path=csv_path) from None
+    for j, row in enumerate(table.rows):
+        line = int(table.lines[j])
+        if row[0].lstrip().startswith("#"):
+            continue
+        if len(row) < 2:
+            raise InputError("expected 'timestamp [ns],filename'", path=csv_path, line=line, value=",".join(row))
+        if j == 0 and not row[0].strip().lstrip("-").isdigit():
+            continue  # a header without '#' (only as the first line: later, a damaged row is an error)
+        t = _parse_int(row[0], path=csv_path, line=line, column="timestamp [ns]")
+        if stamps and t <= stamps[-1]:
+            raise InputError(f"timestamps do not increase: {t} after {stamps[-1]}", path=csv_path, line=line)
+        stamps.append(t)
+        names.append(row[1].strip())
     return stamps, names
 
 
