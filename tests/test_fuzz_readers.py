@@ -27,7 +27,8 @@ from hypothesis import given, note, settings
 from hypothesis import strategies as st
 
 from relvis_warp.errors import RelvisError, RelvisWarning
-from relvis_warp.io import ImageSequence, detect_imu_format, frame_timestamps_from_csv, read_imu
+from relvis_warp.io import ImageSequence, ImuLog, detect_imu_format, frame_timestamps_from_csv, read_imu
+from relvis_warp.io import table as T
 
 WALK = os.path.join(DATA, "phone-walk")
 XIO = os.path.join(DATA, "xio-fusion", "sensor_data.csv")
@@ -98,6 +99,33 @@ def outcome(call, what: str, seconds: float = 10):
             return e
 
 
+def same(a, b) -> bool:
+    """Two outcomes are the same: equal errors (type and message), logs, arrays, tuples or values."""
+    if isinstance(a, RelvisError) or isinstance(b, RelvisError):
+        return type(a) is type(b) and str(a) == str(b)
+    if isinstance(a, ImuLog):
+        return isinstance(b, ImuLog) and a.provenance == b.provenance and all(
+            same(getattr(a, k), getattr(b, k)) for k in ("t_ns", "gyro", "accel", "mag"))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+    if isinstance(a, (tuple, list)):
+        return isinstance(b, (tuple, list)) and len(a) == len(b) and all(map(same, a, b))
+    return a == b
+
+
+def engines(call, what: str, seconds: float = 10):
+    """``outcome(call)`` with pyarrow's CSV reader (where it takes the file), checked equal to the outcome with the
+    csv module alone (pyarrow made absent): the two engines of relvis_warp.io.table agree on damaged files too."""
+    fast = outcome(call, what, seconds)
+    saved, T._pyarrow = T._pyarrow, lambda: None
+    try:
+        exact = outcome(call, what + " (csv module)", seconds)
+    finally:
+        T._pyarrow = saved
+    assert same(fast, exact), (fast, exact)
+    return fast
+
+
 @pytest.fixture(scope="module")
 def scratch(tmp_path_factory):
     return tmp_path_factory.mktemp("fuzz")
@@ -129,14 +157,14 @@ def check_imu(log):
 
 
 def read_all_formats(path, fmt, **kw):
-    """detect_imu_format, the format's reader and read_imu(format="auto")."""
-    check_imu(outcome(lambda: read_imu(path, format=fmt, **kw), f"read_imu({fmt!r})"))
+    """detect_imu_format, the format's reader and read_imu(format="auto"), each by both CSV engines."""
+    check_imu(engines(lambda: read_imu(path, format=fmt, **kw), f"read_imu({fmt!r})"))
     if fmt == "csv":  # auto with a column mapping reads csv
-        check_imu(outcome(lambda: read_imu(path, format="auto", **kw), "read_imu('auto', columns=...)"))
+        check_imu(engines(lambda: read_imu(path, format="auto", **kw), "read_imu('auto', columns=...)"))
     else:
-        detected = outcome(lambda: detect_imu_format(path), "detect_imu_format")
+        detected = engines(lambda: detect_imu_format(path), "detect_imu_format")
         assert isinstance(detected, (str, RelvisError))
-        check_imu(outcome(lambda: read_imu(path, format="auto"), "read_imu('auto')"))
+        check_imu(engines(lambda: read_imu(path, format="auto"), "read_imu('auto')"))
 
 
 @needs(os.path.join(WALK, "imu.csv"))
@@ -183,7 +211,7 @@ def test_frames_csv(scratch, cut, flips):
     p = scratch / "frames.csv"
     p.write_bytes(damage(Path(WALK, "frames.csv").read_bytes(), cut, flips))
     for reference in ("start", "exposure_mid", "frame_mid"):
-        got = outcome(lambda r=reference: frame_timestamps_from_csv(p, reference=r), f"frames CSV ({reference})")
+        got = engines(lambda r=reference: frame_timestamps_from_csv(p, reference=r), f"frames CSV ({reference})")
         if not isinstance(got, RelvisError):
             numbers, stamps = got
             assert numbers.dtype == stamps.dtype == np.int64 and numbers.shape == stamps.shape
@@ -223,7 +251,7 @@ def test_image_sequence(scratch, which, cut, flips):
         assert np.all(np.diff([t for t, _ in got]) > 0) and len({f.shape for _, f in got}) == 1
         return got
 
-    outcome(read, "ImageSequence")
+    engines(read, "ImageSequence")
 
 
 # --- videos, in a child process -----------------------------------------------------------------------------------

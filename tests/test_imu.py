@@ -22,6 +22,7 @@ from relvis_warp.io import (
     read_phone_imu,
     read_xio_imu,
 )
+from relvis_warp.io import table as T
 from relvis_warp.io.imu import parse_columns, parse_units
 
 PHONE = os.path.join(DATA, "phone-walk", "imu.csv")
@@ -32,6 +33,17 @@ needs_xio = pytest.mark.skipif(not os.path.exists(XIO), reason="x-io Fusion reco
 PHONE_HEADER = "timestamp_ns,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2"
 ASL_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
               "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")
+
+
+@pytest.fixture(autouse=True, params=["pyarrow", "python"])
+def engine(request, monkeypatch):
+    """Every test twice: files read by pyarrow's CSV reader (where it takes them) and by the csv module alone
+    (pyarrow made absent); the results and messages are the same."""
+    if request.param == "python":
+        monkeypatch.setattr(T, "_pyarrow", lambda: None)
+    elif T._pyarrow() is None:
+        pytest.skip("pyarrow is not installed")
+    return request.param
 
 
 def write(tmp_path, text, name="imu.csv"):
