@@ -37,6 +37,7 @@ from ._arrays import get_device, to_numpy
 from .errors import InputError, RelvisError, RelvisWarning
 from .io.imu import ImuLog
 from .io.sync import StreamAligner, align
+from .io.video import FrameSource
 from .parallel import cpu_threads
 from .records import GROUPS, RecordWriter, columns, video_id
 from .stream import FrameStream
@@ -236,12 +237,13 @@ class Pipeline:
             # any object with t_ns and (N, 3) sensor arrays (validated by ImuLog)
             imu = ImuLog(t_ns=imu.t_ns, **{k: getattr(imu, k, None) for k in ("gyro", "accel", "mag")},
                          provenance=dict(getattr(imu, "provenance", {}) or {}))
+        src = source if isinstance(source, FrameSource) else None  # else a plain iterable: no metadata
         s.source = _source_info(source)
         axes = self._axes(imu)
         s.axes = axes
         imu_axes = [a for a in axes if a != "time"]
         aligner = StreamAligner(imu, imu_axes, shift_ns=cfg.shift_ns) if imu is not None and imu_axes else None
-        known = getattr(source, "timestamps_ns", None)
+        known = src.timestamps_ns if src is not None else None
         if aligner is not None and known is not None and len(known):
             # frame times known before decoding (a frames CSV): a log that misses them all is bad input, said now
             limit = cfg.max_frames if cfg.max_frames is not None else len(known)
@@ -256,7 +258,7 @@ class Pipeline:
         # the device's current stream, which the stage captures its CUDA graph on: it is iterated on this thread,
         # so nothing else can launch into a capture, and its ring of frame buffers is reused strictly in stream
         # order. Host decoders run in a decode thread that fills a bounded queue.
-        inline = bool(getattr(source, "device_frames", False))
+        inline = src is not None and bool(src.device_frames)
         q: queue.Queue = queue.Queue(maxsize=cfg.queue)
         stop = threading.Event()
         reader = None if inline else threading.Thread(target=_decode, args=(source, q, stop, cfg.max_frames),
@@ -277,7 +279,8 @@ class Pipeline:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", RelvisWarning)
                 try:
-                    self._loop(items, run, progress, total, t_start, getattr(source, "order", cfg.order))
+                    order = src.order if src is not None and src.order is not None else cfg.order
+                    self._loop(items, run, progress, total, t_start, order)
                 finally:
                     s.warnings += sorted({str(w.message) for w in caught})
             if aligner is not None and s.frames and run.counts["in_range"] == 0:
@@ -286,7 +289,7 @@ class Pipeline:
             if aligner is not None and run.counts["gaps"]:
                 s.warnings.append(f"{run.counts['gaps']} frame(s) have an IMU gap longer than their frame interval "
                                   f"(flagged in imu_gap)")
-            ended_early = getattr(source, "ended_early", None)
+            ended_early = src.ended_early if src is not None else None
             if ended_early:
                 s.stopped, s.error = "truncated", str(ended_early)
         except KeyboardInterrupt as e:
@@ -615,14 +618,16 @@ def _drain(q):
 
 
 def _source_info(source) -> dict:
-    info = {}
-    if hasattr(source, "info"):
-        try:
-            info = dict(source.info())
-        except Exception as e:  # noqa: BLE001 - info is best effort
-            info = {"info_error": str(e)}
+    """A FrameSource's :meth:`~relvis_warp.io.video.FrameSource.info` (with its size and rate where info fails);
+    for any other iterable only its type."""
+    if not isinstance(source, FrameSource):
+        return {"kind": type(source).__name__}
+    try:
+        info = dict(source.info())
+    except Exception as e:  # noqa: BLE001 - info is best effort
+        info = {"info_error": str(e)}
     for k in ("path", "width", "height", "channels", "frame_count", "fps"):
-        if k not in info and hasattr(source, k):
+        if k not in info:
             info[k] = getattr(source, k)
     info.setdefault("kind", type(source).__name__)
     return info

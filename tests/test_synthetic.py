@@ -9,6 +9,8 @@ import pytest
 import warp as wp
 from conftest import DEVICES
 
+from relvis_warp.errors import InputError, SourceError
+from relvis_warp.io import FrameSource
 from relvis_warp.io import synthetic as synth
 from relvis_warp.io.imu import STANDARD_GRAVITY, ImuLog
 from relvis_warp.io.synthetic import LABELS, FrameTruth, SyntheticScene, SyntheticTruth
@@ -129,13 +131,19 @@ def test_source_numpy_and_device_frames(device):
     assert all(isinstance(f, wp.array) for _, f in d2)
     # the source object carries the frame-source attributes, and iterates again from the start
     src = s.source(device_frames=True)
+    assert isinstance(src, FrameSource) and src.device_frames and src.ring is None and src.order is None
     assert (src.width, src.height, src.channels, src.frame_count, src.fps) == (W, H, 3, 5, 30.0)
     assert np.array_equal(src.timestamps_ns, s.truth.t_ns) and len(src) == 5
     assert src.info()["kind"] == "synthetic" and src.info()["frame_count"] == 5
     assert [t for t, _ in src] == [t for t, _ in src] == s.truth.t_ns.tolist()
     # reuse: one buffer, overwritten frame after frame
     bufs = {id(f) for _, f in s.source(device_frames=True, reuse=True)}
-    assert len(bufs) == 1
+    assert len(bufs) == 1 and s.source(device_frames=True, reuse=True).ring == 1
+    with s.source() as closed:
+        pass
+    with pytest.raises(SourceError, match="closed"):
+        list(closed)
+    assert len(list(s)) == 5  # the scene renders on after a source of it is closed (on the calling thread)
 
 
 def test_timestamps():
@@ -509,8 +517,9 @@ def test_memory_does_not_grow_with_n_frames():
     (dict(threads=0), "threads"), (dict(start_ns=1.0), "start_ns"), (dict(acceleration="x"), "acceleration"),
 ])
 def test_bad_parameters(kw, name):
-    with pytest.raises(ValueError, match=rf"^{name}:"):
+    with pytest.raises(InputError, match=rf"^{name}:") as e:
         SyntheticScene(**{"width": 16, "height": 9, "n_frames": 2, "device": "cpu", **kw})
+    assert isinstance(e.value, ValueError)  # the io error family, still a ValueError for callers that catch one
 
 
 def test_bad_device():

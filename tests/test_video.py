@@ -12,13 +12,13 @@ from conftest import DATA
 
 from relvis_warp.errors import InputError, RelvisWarning, SourceError
 from relvis_warp.io import video as V
+from relvis_warp.io.opener import open_source
 from relvis_warp.io.sync import frame_timestamps_from_csv
 from relvis_warp.io.video import (
     ImageSequence,
     MemorySource,
     RetimedSource,
     VideoSource,
-    open_source,
     with_frame_timestamps,
 )
 

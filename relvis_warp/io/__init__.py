@@ -1,7 +1,11 @@
-"""Inputs: IMU logs (:mod:`.imu`), their time alignment to frames (:mod:`.sync`), frame sources (:mod:`.video`).
+"""Inputs: IMU logs (:mod:`.imu`), their time alignment to frames (:mod:`.sync`), frame sources (:mod:`.video`,
+:mod:`.nvdec`, :mod:`.synthetic`; :func:`open_source` in :mod:`.opener` picks one), and the CSV reader they share
+(:mod:`.table`).
 
-IMU data are SI after loading (rad/s, m/s^2, tesla) with int64 nanosecond timestamps; bad input raises
-:class:`relvis_warp.errors.InputError`, documented repairs warn with :class:`relvis_warp.errors.RelvisWarning`.
+IMU data are SI after loading (rad/s, m/s^2, tesla) with int64 nanosecond timestamps. Every frame source is a
+:class:`FrameSource`. Bad input raises :class:`relvis_warp.errors.InputError` (media that cannot be opened or
+decoded: its subclass :class:`relvis_warp.errors.SourceError`); documented repairs warn with
+:class:`relvis_warp.errors.RelvisWarning`.
 """
 
 from .imu import (
@@ -18,8 +22,10 @@ from .imu import (
     read_xio_imu,
 )
 from .nvdec import NvdecSource
+from .opener import open_source
 from .sync import FRAME_REFERENCES, Alignment, StreamAligner, align, frame_timestamps_from_csv
 from .synthetic import LABELS, SyntheticScene, SyntheticSource, SyntheticTruth
+from .table import Table, read_table
 from .video import (
     BACKENDS as VIDEO_BACKENDS,
 )
@@ -29,7 +35,6 @@ from .video import (
     MemorySource,
     RetimedSource,
     VideoSource,
-    open_source,
     with_frame_timestamps,
 )
 
@@ -57,7 +62,10 @@ __all__ = [
     "SyntheticScene",
     "SyntheticSource",
     "SyntheticTruth",
-    # video
+    # table
+    "Table",
+    "read_table",
+    # video, nvdec, opener
     "NvdecSource",
     "VIDEO_BACKENDS",
     "FrameSource",

@@ -52,8 +52,7 @@ import warp as wp
 from .._arrays import get_device, init
 from ..color import CHROMA, ORDERS, Nv12Params, launch_nv12, matrix_name, nv12_to_bgr
 from ..errors import RelvisError, SourceError, warn
-from . import video as _video
-from .video import FrameSource
+from .video import FrameSource, VideoSource, opencv_metadata
 
 __all__ = ["EXTRA", "NvdecSource", "NvdecUnavailable", "NvdecUnsupported", "available", "nv12_to_bgr",
            "pynvvideocodec", "use_nvdec"]
@@ -404,7 +403,7 @@ class _NvdecReader:
         self.demux = None
 
 
-class NvdecSource(_video.VideoSource):
+class NvdecSource(VideoSource):
     """A video file decoded by NVDEC through PyNvVideoCodec; frames are ``(H, W, 3)`` uint8 ``wp.array`` s on the
     CUDA device (see the module docstring for colour, buffering and stream rules).
 
@@ -472,7 +471,7 @@ class NvdecSource(_video.VideoSource):
         self._dec_stream = wp.Stream(dev) if dev.is_cuda else None
         self._color: tuple[str, bool, str] | None = None
         self._params: dict[tuple[int, int], Nv12Params] = {}
-        self._probe = self._opencv_meta()
+        self._probe = opencv_metadata(self._path)  # OpenCV opens the file; no frame is decoded
         self._rotation = self._rotation_to_apply()
         self._readers: list = []
         self._ts_mode: str | None = None
@@ -489,16 +488,6 @@ class NvdecSource(_video.VideoSource):
     def _new_reader(self) -> _NvdecReader:
         return _NvdecReader(self)
 
-    def _opencv_meta(self) -> dict:
-        """The container metadata as the OpenCV backend reports it (OpenCV opens the file; no frame is decoded)."""
-        try:
-            r = _video._CvReader(self._path)
-        except SourceError:
-            return {}
-        try:
-            return r.meta()
-        finally:
-            r.close()
 
     def _rotation_to_apply(self) -> int:
         if self._rotate_policy == "none" or not self._probe.get("rotation_applied"):

@@ -40,8 +40,10 @@ import numpy as np
 import warp as wp
 
 from .._arrays import get_device
+from ..errors import InputError
 from ..kernels import render as _r
 from .imu import STANDARD_GRAVITY, ImuLog
+from .video import FrameSource
 
 __all__ = ["LABELS", "FrameTruth", "SyntheticScene", "SyntheticSource", "SyntheticTruth"]
 
@@ -272,25 +274,25 @@ class SyntheticTruth:
 
 def _int(name: str, value, minimum: int) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name}: expected an integer, got {value!r}")
+        raise InputError(f"{name}: expected an integer, got {value!r}")
     if value < minimum:
-        raise ValueError(f"{name}: must be >= {minimum}, got {value}")
+        raise InputError(f"{name}: must be >= {minimum}, got {value}")
     return int(value)
 
 
 def _float(name: str, value, *, positive: bool = False, nonnegative: bool = False) -> float:
     if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name}: expected a number, got {value!r}")
+        raise InputError(f"{name}: expected a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number, got {value!r}") from None
+        raise InputError(f"{name}: expected a number, got {value!r}") from None
     if not math.isfinite(v):
-        raise ValueError(f"{name}: must be finite, got {v}")
+        raise InputError(f"{name}: must be finite, got {v}")
     if positive and v <= 0.0:
-        raise ValueError(f"{name}: must be > 0, got {v}")
+        raise InputError(f"{name}: must be > 0, got {v}")
     if nonnegative and v < 0.0:
-        raise ValueError(f"{name}: must be >= 0, got {v}")
+        raise InputError(f"{name}: must be >= 0, got {v}")
     return v
 
 
@@ -298,9 +300,9 @@ def _triple(name: str, value, *, positive: bool = False, nonnegative: bool = Fal
     try:
         vals = list(value)
     except TypeError:
-        raise ValueError(f"{name}: expected 3 numbers, got {value!r}") from None
+        raise InputError(f"{name}: expected 3 numbers, got {value!r}") from None
     if len(vals) != 3:
-        raise ValueError(f"{name}: expected 3 numbers, got {len(vals)}")
+        raise InputError(f"{name}: expected 3 numbers, got {len(vals)}")
     return np.array([_float(name, v, positive=positive, nonnegative=nonnegative) for v in vals])
 
 
@@ -417,7 +419,7 @@ class SyntheticScene:
         self.post_start = _float("post_start", post_start)
         self.imu_rate = _float("imu_rate", imu_rate, positive=True)
         if isinstance(start_ns, (bool, np.bool_)) or not isinstance(start_ns, (int, np.integer)):
-            raise ValueError(f"start_ns: expected an integer number of nanoseconds, got {start_ns!r}")
+            raise InputError(f"start_ns: expected an integer number of nanoseconds, got {start_ns!r}")
         self.start_ns = int(start_ns)
         self.noise = _float("noise", noise, nonnegative=True)
         self.device_frames = bool(device_frames)
@@ -705,21 +707,21 @@ class SyntheticScene:
 
     def _index(self, i) -> int:
         if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
-            raise ValueError(f"i: expected an integer frame index, got {i!r}")
+            raise InputError(f"i: expected an integer frame index, got {i!r}")
         if not 0 <= i < self.frame_count:
-            raise ValueError(f"i: frame index {i} out of range [0, {self.frame_count})")
+            raise InputError(f"i: frame index {i} out of range [0, {self.frame_count})")
         return int(i)
 
     def _check_out(self, name: str, out, shape) -> wp.array:
         if not isinstance(out, wp.array):
             raise TypeError(f"{name}: expected a wp.array, got {type(out).__name__}")
         if out.dtype != wp.uint8 or tuple(out.shape) != shape:
-            raise ValueError(f"{name}: expected a {shape} uint8 wp.array, got {tuple(out.shape)} "
+            raise InputError(f"{name}: expected a {shape} uint8 wp.array, got {tuple(out.shape)} "
                              f"{wp.types.type_repr(out.dtype)}")
         if out.device != self.device:
-            raise ValueError(f"{name}: is on {out.device}, the scene renders on {self.device}")
+            raise InputError(f"{name}: is on {out.device}, the scene renders on {self.device}")
         if not out.is_contiguous:
-            raise ValueError(f"{name}: must be contiguous")
+            raise InputError(f"{name}: must be contiguous")
         return out
 
     def empty_frame(self) -> wp.array:
@@ -845,23 +847,74 @@ class SyntheticScene:
                 f"{self.speed:g} m/s, seed={self.seed}, device={self.device})")
 
 
-class SyntheticSource:
-    """A :class:`SyntheticScene`'s frames as a frame source (:meth:`SyntheticScene.source`): iterating yields
-    ``(timestamp_ns, frame)`` from the first frame each time; the attributes are the scene's."""
+class SyntheticSource(FrameSource):
+    """A :class:`SyntheticScene`'s frames as a :class:`~relvis_warp.io.video.FrameSource`
+    (:meth:`SyntheticScene.source`): each pass renders the scene's frames from the first, ``(timestamp_ns, frame)``
+    with ``frame`` a ``(H, W, 3)`` uint8 BGR ``wp.array`` on the scene's device (``device_frames``) or a NumPy copy.
 
-    def __init__(self, scene: SyntheticScene, device_frames: bool, reuse: bool):
-        self.scene, self.device_frames, self.reuse = scene, device_frames, reuse
-        for k in ("width", "height", "channels", "frame_count", "fps", "timestamps_ns", "device"):
-            setattr(self, k, getattr(scene, k))
+    Args:
+        scene: the scene.
+        device_frames: yield ``wp.array`` frames on the scene's device, else NumPy arrays (each its own copy).
+        reuse: with device frames, render every frame into one buffer (a frame is valid until the next is asked
+            for: :attr:`ring` is 1).
 
-    def __iter__(self) -> Iterator[tuple[int, object]]:
-        return self.scene._frames(self.device_frames, self.reuse)
+    Raises:
+        TypeError: ``scene`` is not a :class:`SyntheticScene`.
+    """
+
+    _kind = "synthetic"
+
+    def __init__(self, scene: SyntheticScene, device_frames: bool = False, reuse: bool = False):
+        if not isinstance(scene, SyntheticScene):
+            raise TypeError(f"scene: expected a SyntheticScene, got {type(scene).__name__}")
+        super().__init__()
+        self.scene = scene
+        self.device_frames = bool(device_frames)
+        self.reuse = bool(reuse)
+        self._shape = scene.shape
+        self._fps = scene.fps
+        self._frame_count = scene.frame_count
+        self._stamps = scene.timestamps_ns  # the truth's time table: 8 bytes a frame
+
+    @property
+    def device(self):
+        """The Warp device the scene renders on."""
+        return self.scene.device
+
+    @property
+    def timestamps_ns(self) -> np.ndarray:
+        """``(n_frames,)`` int64 frame timestamps (the scene's, known before rendering)."""
+        return self._stamps
+
+    @property
+    def ring(self) -> int | None:
+        """1 where every device frame is rendered into one buffer (``reuse``), else None."""
+        return 1 if self.reuse and self.device_frames else None
+
+    def _generate(self) -> Iterator[tuple[int, int, object]]:
+        for i, (t, frame) in enumerate(self.scene._frames(self.device_frames, self.reuse)):
+            if self._closed:
+                return
+            yield i, t, frame
 
     def __len__(self) -> int:
         return self.scene.frame_count
 
     def info(self) -> dict:
+        """What the scene is (:meth:`SyntheticScene.info`).
+
+        Returns:
+            The scene's JSON-friendly dict (kind ``"synthetic"``, size, rate, seed, speeds, device, intrinsics).
+        Raises:
+            Nothing beyond the scene's.
+        """
         return self.scene.info()
 
     def close(self) -> None:
+        """Close the source and stop the scene's CPU render threads (:meth:`SyntheticScene.close`).
+
+        Raises:
+            Nothing beyond what stopping the threads raises.
+        """
+        super().close()
         self.scene.close()

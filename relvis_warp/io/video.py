@@ -13,7 +13,7 @@ is reopened). ``start``/``stop``/``step`` select container frames ``range(start,
 ``start`` are decoded and dropped (exact, not a keyframe seek).
 
 * :class:`VideoSource`: ``backend="opencv"`` (``cv2.VideoCapture``, the default) or ``"pyav"`` (the optional
-  ``av`` package, threaded decoding). :func:`open_source` also takes ``"nvdec"``
+  ``av`` package, threaded decoding). :func:`~relvis_warp.io.opener.open_source` also takes ``"nvdec"``
   (:class:`relvis_warp.io.nvdec.NvdecSource`: NVDEC decoding, frames as ``wp.array`` s on the CUDA device, the same
   timestamps and counts as ``"opencv"``) and ``"auto"`` (nvdec on a CUDA device when PyNvVideoCodec imports).
   Timestamps are the presentation timestamps relative to the stream's start, in presentation order
@@ -32,7 +32,7 @@ is reopened). ``start``/``stop``/``step`` select container frames ``range(start,
 * :func:`with_frame_timestamps`: replaces a source's timestamps by sensor-clock ones from a frames CSV
   (``timestamp_ns,frame_number,...``, read by :func:`relvis_warp.io.sync.frame_timestamps_from_csv`) or a
   ``(frame_numbers, timestamps_ns)`` pair: container frame ``i`` gets the entry with ``frame_number == i``.
-* :func:`open_source`: picks the class from a path (or passes a source / array through).
+* :func:`relvis_warp.io.opener.open_source` picks the class from a path (or passes a source / array through).
 
 Bad input (each tested in tests/test_video.py). Errors are :class:`~relvis_warp.errors.SourceError` (media that
 cannot be opened or read) or :class:`~relvis_warp.errors.InputError` (bad content), one line naming the file:
@@ -58,6 +58,7 @@ cannot be opened or read) or :class:`~relvis_warp.errors.InputError` (bad conten
 
 from __future__ import annotations
 
+import abc
 import decimal
 import heapq
 import math
@@ -75,17 +76,18 @@ from .table import read_table
 
 __all__ = [
     "BACKENDS",
+    "CPU_BACKENDS",
     "FrameSource",
     "ImageSequence",
     "MemorySource",
     "RetimedSource",
     "VideoSource",
-    "open_source",
+    "opencv_metadata",
     "with_frame_timestamps",
 ]
 
 BACKENDS = ("opencv", "pyav", "nvdec", "auto")
-"""The video backends :func:`open_source` takes: ``"opencv"`` (default) and ``"pyav"`` (optional ``av``), the CPU
+"""The video backends :func:`~relvis_warp.io.opener.open_source` takes: ``"opencv"`` (default) and ``"pyav"`` (optional ``av``), the CPU
 decoders of :class:`VideoSource`; ``"nvdec"`` (:class:`relvis_warp.io.nvdec.NvdecSource`, optional PyNvVideoCodec:
 frames decoded and kept on the CUDA device) and ``"auto"`` (nvdec when the device is CUDA and PyNvVideoCodec imports,
 else opencv)."""
@@ -156,15 +158,24 @@ def _rate(fps) -> Fraction | None:
     return r if r > 0 else None
 
 
-class FrameSource:
-    """The source protocol; subclasses set ``_shape``, ``_path``, ``_fps``, ``_frame_count`` and ``_generate``.
+class FrameSource(abc.ABC):
+    """The base of every frame source: iterating yields ``(timestamp_ns, frame)`` (see the module docstring for the
+    guarantees), the properties describe the stream, and a source is a context manager that closes it.
 
-    Iterating yields ``(timestamp_ns, frame)``; see the module docstring for the guarantees.
+    A subclass sets ``_shape``, ``_path``, ``_fps`` and ``_frame_count`` when it opens and implements
+    ``_generate`` (one pass: ``(index, timestamp_ns, frame)``); it may override :attr:`timestamps_ns`,
+    :attr:`order`, :attr:`ring` and :attr:`device_frames` where it knows them. Consumers such as
+    :class:`relvis_warp.pipeline.Pipeline` read those from any source, without asking what kind it is.
+
+    Raises:
+        Nothing beyond what a subclass's constructor raises (this class cannot be made itself: ``_generate`` is
+        abstract, TypeError).
     """
 
     _kind = "source"
     device_frames = False
-    """True where frames are ``wp.array`` s on a CUDA device (:class:`~relvis_warp.io.nvdec.NvdecSource`)."""
+    """True where frames are ``wp.array`` s on the source's device (:class:`~relvis_warp.io.nvdec.NvdecSource`,
+    :class:`~relvis_warp.io.synthetic.SyntheticSource` with device frames), else ``(H, W, C)`` uint8 NumPy arrays."""
 
     def __init__(self):
         self._closed = False
@@ -184,6 +195,7 @@ class FrameSource:
     # --- properties -------------------------------------------------------------------------------------------
     @property
     def path(self) -> str | None:
+        """The file the frames come from (an image sequence: its CSV), or None (memory, a synthetic scene)."""
         return self._path
 
     @property
@@ -193,14 +205,17 @@ class FrameSource:
 
     @property
     def width(self) -> int:
+        """Frame width in pixels."""
         return self._shape[1]
 
     @property
     def height(self) -> int:
+        """Frame height in pixels."""
         return self._shape[0]
 
     @property
     def channels(self) -> int:
+        """Channels per pixel (1 or 3)."""
         return self._shape[2]
 
     @property
@@ -215,7 +230,26 @@ class FrameSource:
 
     @property
     def closed(self) -> bool:
+        """Whether :meth:`close` was called (iterating then raises)."""
         return self._closed
+
+    @property
+    def timestamps_ns(self) -> np.ndarray | None:
+        """The timestamps of the frames a pass yields, int64 ns, where known before decoding (a frames CSV, a
+        synthetic scene); None otherwise."""
+        return None
+
+    @property
+    def order(self) -> str | None:
+        """The frames' channel order (``"bgr"``, ``"rgb"``) where the source sets it (NVDEC's ``order=``); None:
+        OpenCV's BGR as decoded, the consumer's configuration decides."""
+        return None
+
+    @property
+    def ring(self) -> int | None:
+        """The number of frame buffers the source cycles through (a yielded frame is valid until ``ring`` more are
+        pulled), or None where every frame is its own array."""
+        return None
 
     @property
     def _name(self) -> str:
@@ -223,7 +257,16 @@ class FrameSource:
 
     # --- iteration --------------------------------------------------------------------------------------------
     def iter_indexed(self) -> Iterator[tuple[int, int, np.ndarray]]:
-        """Yield ``(index, timestamp_ns, frame)``; ``index`` is the frame's position in the container."""
+        """One pass over the stream, with each frame's position in the container.
+
+        Returns:
+            An iterator of ``(index, timestamp_ns, frame)``: ``index`` the container frame number, ``timestamp_ns``
+            a Python ``int`` (strictly increasing), ``frame`` ``(H, W, C)`` uint8 (NumPy, or ``wp.array`` where
+            :attr:`device_frames`).
+        Raises:
+            SourceError: the source is closed (and, while iterating, what the source raises for a damaged
+                stream: see the module docstring).
+        """
         if self._closed:
             raise SourceError("the source is closed", path=self._name)
         return self._generate()
@@ -231,8 +274,9 @@ class FrameSource:
     def __iter__(self) -> Iterator[tuple[int, np.ndarray]]:
         return (item[1:] for item in self.iter_indexed())
 
-    def _generate(self) -> Iterator[tuple[int, int, np.ndarray]]:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _generate(self) -> Iterator[tuple[int, int, np.ndarray]]:
+        """One pass: ``(index, timestamp_ns, frame)`` in order."""
 
     def _check_frame(self, frame: np.ndarray, index: int) -> np.ndarray:
         if frame.shape != self._shape:
@@ -245,7 +289,15 @@ class FrameSource:
 
     # --- the rest ---------------------------------------------------------------------------------------------
     def info(self) -> dict:
-        """What the source knows about itself, JSON-friendly."""
+        """What the source knows about itself.
+
+        Returns:
+            A JSON-friendly dict: ``kind``, ``backend``, ``path``, ``width``, ``height``, ``channels``, ``fps``,
+            ``frame_count``, ``start``, ``stop``, ``step`` and what the kind of source adds (timestamps' origin,
+            codec, ...).
+        Raises:
+            Nothing beyond the subclass's own metadata lookups.
+        """
         return {
             "kind": type(self).__name__,
             "backend": self._kind,
@@ -261,6 +313,11 @@ class FrameSource:
         }
 
     def close(self) -> None:
+        """Release the decoder (idempotent); a pass in progress stops at its next frame.
+
+        Raises:
+            Nothing beyond what releasing the decoder raises.
+        """
         self._closed = True
 
     def __enter__(self):
@@ -337,6 +394,28 @@ class _CvReader:
 
     def close(self) -> None:
         self.cap.release()  # idempotent
+
+
+def opencv_metadata(path) -> dict:
+    """The container's metadata as the OpenCV backend reports it, without decoding a frame.
+
+    Args:
+        path: the video file.
+    Returns:
+        ``fps``, ``frame_count``, ``fourcc``, ``codec`` (None), ``duration_s``, ``opencv_backend``, ``rotation``
+        (degrees) and ``rotation_applied``, as in :meth:`VideoSource.info`; an empty dict where OpenCV cannot open
+        the file.
+    Raises:
+        TypeError: ``path`` is not a str or ``os.PathLike``.
+    """
+    try:
+        r = _CvReader(_fspath(path))
+    except SourceError:
+        return {}
+    try:
+        return r.meta()
+    finally:
+        r.close()
 
 
 class _AvReader:
@@ -946,13 +1025,14 @@ class RetimedSource(FrameSource):
 
     @property
     def order(self) -> str:
-        """The inner source's channel order (``"bgr"`` unless it says otherwise)."""
-        return getattr(self._inner, "order", "bgr")
+        """The inner source's channel order (``"bgr"`` where the inner source leaves it unset)."""
+        inner = self._inner.order
+        return inner if inner is not None else "bgr"
 
     @property
     def ring(self) -> int | None:
         """The inner source's frame-buffer ring (a frame is valid until ``ring`` more are pulled), or None."""
-        return getattr(self._inner, "ring", None)
+        return self._inner.ring
 
     @property
     def timestamps_ns(self) -> np.ndarray:
@@ -1005,62 +1085,3 @@ def with_frame_timestamps(source: FrameSource, frames, *, reference: str = "star
     number of container frames that have an entry (phone-walk: 633 of 635).
     """
     return RetimedSource(source, frames, reference=reference)
-
-
-def _open_video(path: str, backend: str, device, start: int, stop: int | None, step: int) -> FrameSource:
-    """A video file with ``backend`` (see :data:`BACKENDS`), with the nvdec -> opencv fallback."""
-    if backend in CPU_BACKENDS:
-        return VideoSource(path, backend, start=start, stop=stop, step=step)
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
-    from . import nvdec
-
-    if backend == "auto" and not nvdec.use_nvdec(device):
-        return VideoSource(path, "opencv", start=start, stop=stop, step=step)
-    nvdec.pynvvideocodec()  # backend="nvdec" without PyNvVideoCodec: NvdecUnavailable, naming the extra
-    try:
-        return nvdec.NvdecSource(path, "cuda:0" if device is None else device, start=start, stop=stop, step=step)
-    except nvdec.NvdecUnsupported as e:
-        warn(f"{path}: NVDEC cannot decode it ({e.problem}); decoding it with OpenCV instead")
-    return VideoSource(path, "opencv", start=start, stop=stop, step=step)
-
-
-def open_source(source, backend: str = "opencv", *, start: int = 0, stop: int | None = None, step: int = 1,
-                frame_timestamps=None, camera: str = "cam0", device=None) -> FrameSource:
-    """Open a frame source from a path (or pass one through).
-
-    * a :class:`FrameSource`: returned as is (``start``/``stop``/``step`` must be left at their defaults);
-    * a NumPy array or a list/tuple of frames: :class:`MemorySource`;
-    * a directory holding ``<camera>/data.csv`` or ``data.csv``, or a ``.csv`` file: :class:`ImageSequence`;
-    * any other file: a video with ``backend`` (:data:`BACKENDS`): :class:`VideoSource` for ``"opencv"`` and
-      ``"pyav"``; :class:`~relvis_warp.io.nvdec.NvdecSource` on ``device`` (default ``"cuda:0"``) for ``"nvdec"``;
-      for ``"auto"`` NvdecSource when ``device`` (default: :func:`relvis_warp.default_device`) is CUDA and
-      PyNvVideoCodec imports, else the OpenCV VideoSource. A file NVDEC refuses (its codec, a 10-bit or 4:4:4
-      stream) is opened with OpenCV instead, with one :class:`~relvis_warp.errors.RelvisWarning` naming the file
-      and the reason; ``"nvdec"`` without PyNvVideoCodec raises :class:`~relvis_warp.io.nvdec.NvdecUnavailable`
-      (an ``ImportError``) naming the ``nvdec`` extra.
-
-    ``frame_timestamps`` (a frames CSV path) wraps the result with :func:`with_frame_timestamps`.
-    """
-    if isinstance(source, FrameSource):
-        if (start, stop, step) != (0, None, 1):
-            raise ValueError("start/stop/step: give them when opening the source, not for an open one")
-        src = source
-    elif isinstance(source, (np.ndarray, list, tuple)):
-        src = MemorySource(source, start=start, stop=stop, step=step)
-    else:
-        path = _fspath(source)
-        if not os.path.exists(path):
-            raise SourceError("no such file or directory", path=path)
-        if os.path.isdir(path) or path.lower().endswith(".csv"):
-            src = ImageSequence(path, camera=camera, start=start, stop=stop, step=step)
-        else:
-            src = _open_video(path, backend, device, start, stop, step)
-    if frame_timestamps is not None:
-        try:
-            src = with_frame_timestamps(src, frame_timestamps)
-        except BaseException:
-            if src is not source:
-                src.close()
-            raise
-    return src
