@@ -30,6 +30,9 @@ import warp as wp
 
 from .registry import KernelTable
 
+__all__ = ["BIG", "BODY", "CABIN_FRONT", "CABIN_INSET", "CABIN_REAR", "FOREST", "KERNELS", "LABEL_BACKGROUND",
+           "LABEL_GROUND", "LABEL_POST", "LABEL_VEHICLE", "MAX_POST_STEPS", "TREE_MAX"]
+
 # -O3 for the CPU backend too (its default is -O2)
 wp.set_module_options({"optimization_level": 3})
 

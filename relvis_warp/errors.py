@@ -23,7 +23,14 @@ __all__ = ["InputError", "NotDifferentiableError", "RelvisError", "RelvisWarning
 
 
 class RelvisError(Exception):
-    """Base class of the errors relvis-warp raises on purpose."""
+    """Base class of the errors relvis-warp raises on purpose (catch it to handle every one of them).
+
+    Args:
+        *args: the message (as for ``Exception``).
+
+    Raises:
+        Nothing beyond ``Exception``'s constructor.
+    """
 
 
 class InputError(RelvisError, ValueError):
@@ -35,6 +42,9 @@ class InputError(RelvisError, ValueError):
         line: the 1-based line number in that file, if any.
         column: the column name (or 1-based index), if any.
         value: the offending value, if any; shown with ``repr``.
+
+    Raises:
+        TypeError: ``path`` is neither a ``str`` nor ``os.PathLike``.
     """
 
     def __init__(self, problem: str, *, path=None, line: int | None = None, column=None, value=None):
@@ -60,11 +70,25 @@ class InputError(RelvisError, ValueError):
 
 
 class SourceError(InputError):
-    """Media (a video, a camera, an image sequence) that cannot be opened or decoded."""
+    """Media (a video, a camera, an image sequence) that cannot be opened or decoded.
+
+    Args:
+        problem, path, line, column, value: as for :class:`InputError`.
+
+    Raises:
+        TypeError: as :class:`InputError`.
+    """
 
 
 class RelvisWarning(UserWarning):
-    """A documented repair of the input, e.g. rows dropped or sorted; see the function that warns."""
+    """A documented repair of the input, e.g. rows dropped or sorted; see the function that warns.
+
+    Args:
+        *args: the message (as for ``UserWarning``).
+
+    Raises:
+        Nothing beyond ``UserWarning``'s constructor.
+    """
 
 
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
@@ -75,6 +99,15 @@ def warn(message: str, category: type[Warning] = RelvisWarning) -> None:
 
     Readers and alignment functions warn through this so that the warning points at the user's line, however
     deep inside the package the repair happened.
+
+    Args:
+        message: the warning, made one line (line breaks become spaces).
+        category: the warning class (default :class:`RelvisWarning`).
+    Returns:
+        None.
+    Raises:
+        RelvisWarning: (or ``category``) where the warnings filter turns it into an error
+            (``warnings.simplefilter("error", RelvisWarning)``).
     """
     level, frame = 2, sys._getframe(1)  # level 1 would be this function
     while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR + os.sep):
@@ -84,4 +117,11 @@ def warn(message: str, category: type[Warning] = RelvisWarning) -> None:
 
 class NotDifferentiableError(RelvisError, TypeError):
     """A torch tensor that requires grad was passed while autograd records: the kernels have no backward pass,
-    so the result would silently leave the graph. Pass ``x.detach()`` (or call under ``torch.no_grad()``)."""
+    so the result would silently leave the graph. Pass ``x.detach()`` (or call under ``torch.no_grad()``).
+
+    Args:
+        *args: the message (as for ``TypeError``).
+
+    Raises:
+        Nothing beyond ``TypeError``'s constructor.
+    """

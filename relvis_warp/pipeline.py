@@ -42,12 +42,41 @@ from .parallel import cpu_threads
 from .records import GROUPS, RecordWriter, columns, video_id
 from .stream import FrameStream
 
+__all__ = ["LOCK", "OUTPUTS", "Pipeline", "PipelineConfig", "RunSummary", "Terminated", "versions"]
+
 _DENSITY_FRAMES = 8  # frames kept for the feature-density-vs-k plot (k = 1 .. 4 over 5 end frames)
 
 @dataclass
 class PipelineConfig:
-    """Settings of a run. ``maps`` names sensor groups (``accel``, ``gyro``, ``mag``, ``time``); groups the IMU log
-    does not have are skipped (with no IMU log only ``time`` remains: the paper's camera-at-rest case)."""
+    """Settings of a run, checked when made.
+
+    Args:
+        out: the output folder (made if absent; a run takes its lock).
+        k: frames superimposed (Eq. 48's sliding window), >= 1.
+        maps: sensor groups (``accel``, ``gyro``, ``mag``, ``time``); groups the IMU log does not have are skipped
+            (with no IMU log only ``time`` remains: the paper's camera-at-rest case).
+        delta: Eq. 55's working range (> 0; 128 is scale 1).
+        zero, out_of_range: the sensor-intensity policies of :func:`relvis_warp.frames.sensor_intensity`.
+        display: N_k's uint8 view, ``"saturate"`` or ``"mean"``.
+        order: the frames' channel order where the source does not set one (``"bgr"``, ``"rgb"``, ...).
+        device: where the stage runs (None: :func:`relvis_warp.default_device`).
+        batch: frames per read-back and per records batch (>= 1).
+        queue: frames the decode thread may hold ahead (>= 1).
+        max_frames: stop after this many frames (None: all).
+        shift_ns: the camera-to-IMU clock offset, ``t_imu = t_cam + shift_ns`` (integer ns within +-2**62).
+        snapshot: the frame (1-based) kept for the snapshot plot.
+        plots: write the PNG plots.
+        progress: a progress line on stderr (None: when stderr is a terminal).
+        features: per-frame detectors: ``"fast"`` on the device (Warp FAST-9), ``"brisk"``, ``"orb"``, ``"sift"``
+            OpenCV's on the host frame (one device-to-host copy a frame when frames live on the device).
+        fast_threshold: FAST's threshold, 0-255.
+        correspondence: temporal correspondence between frames ``n - corr_gap`` and ``n`` (matches, the vanishing
+            point).
+        corr_gap: that distance in frames (>= 1).
+
+    Raises:
+        InputError: any setting of the wrong type or out of its range (the message names it).
+    """
 
     out: str
     k: int = 2
@@ -111,7 +140,27 @@ class PipelineConfig:
 
 @dataclass
 class RunSummary:
-    """What a run did; written as ``summary.json``."""
+    """What a run did; written as ``summary.json`` (``docs/outputs.md`` describes every field).
+
+    Args:
+        frames: frames processed (the rows on disk).
+        stopped: why the run ended: ``"end of stream"``, ``"truncated"``, ``"error"``, ``"interrupted"``,
+            ``"terminated"``.
+        error: the error's one-line message, or None.
+        interrupted: stopped by SIGINT or SIGTERM.
+        seconds, fps: the run's wall time and rate.
+        device: where the stage ran.
+        source, imu, config: the source's ``info()``, the IMU log's provenance, the configuration.
+        axes: the sensor-map axes.
+        outputs: the files the run wrote.
+        alignment: frame counts ``in_range``, ``outside``, ``gaps`` (with an IMU log).
+        warnings: the repairs warned during the run.
+        feature_density: the feature-density table, when features ran.
+        versions: :func:`versions`.
+
+    Raises:
+        Nothing beyond the dataclass constructor.
+    """
 
     frames: int = 0
     stopped: str = "end of stream"
@@ -147,6 +196,12 @@ class Pipeline:
 
         from relvis_warp.io import open_source, read_imu
         summary = Pipeline(PipelineConfig(out="out")).run(open_source("video.mp4"), read_imu("imu.csv", "phone"))
+
+    Args:
+        config: the run's :class:`PipelineConfig`.
+
+    Raises:
+        ValueError: an unknown ``config.device``.
     """
 
     def __init__(self, config: PipelineConfig):
@@ -198,12 +253,27 @@ class Pipeline:
 
     # -- the run ----------------------------------------------------------------------------------
     def run(self, source: Iterable, imu=None) -> RunSummary:
-        """Process ``source`` (an iterable of ``(timestamp_ns, frame)``) with ``imu`` (an IMU log or None).
+        """Process ``source`` with ``imu`` and write the records, the summary and the plots into ``config.out``.
 
-        Returns the :class:`RunSummary` (also written as ``summary.json``). Bad input found before the first frame
-        (no IMU overlap, a window that cannot fit in memory) raises :class:`~relvis_warp.errors.InputError` after
-        writing a ``summary.json`` that says so; errors during the stream end the run with the frames so far
-        written (``stopped`` says why). Outputs appear under their final names only when complete.
+        Errors during the stream end the run with the frames so far written (``stopped`` says why); outputs appear
+        under their final names only when complete.
+
+        Args:
+            source: a :class:`~relvis_warp.io.video.FrameSource` (its ``info()``, the timestamps it knows before
+                decoding, whether its frames live on the device and its channel order are used), or any other
+                iterable of ``(timestamp_ns, frame)`` (a plain stream: no metadata). Frames are ``(H, W[, C])``
+                uint8 NumPy arrays or ``wp.array`` s.
+            imu: an :class:`~relvis_warp.io.imu.ImuLog` (or an object with ``t_ns`` and ``(N, 3)`` sensor arrays),
+                or None.
+        Returns:
+            The :class:`RunSummary` (also written as ``summary.json``).
+        Raises:
+            InputError: bad input found before the first frame (no IMU overlap, a window that cannot fit in
+                memory, an output folder that cannot be written or is in use), after writing a ``summary.json``
+                that says so.
+            KeyboardInterrupt: SIGINT (:class:`Terminated`: SIGTERM) after the run's last safe point, once the
+                summary says so.
+            Exception: a bug (recorded as an internal error in ``summary.json``, then raised).
         """
         self._open_out()
         self._finished = False
@@ -651,7 +721,14 @@ LOCK = ".relvis.lock"
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread by the CLI's handler: a run stops as on Ctrl-C (flushed, closed)."""
+    """SIGTERM, raised in the main thread by the CLI's handler: a run stops as on Ctrl-C (flushed, closed).
+
+    Args:
+        *args: as for ``KeyboardInterrupt``.
+
+    Raises:
+        Nothing beyond ``KeyboardInterrupt``'s constructor.
+    """
 
 
 def _stopped(e: KeyboardInterrupt) -> str:
@@ -700,7 +777,13 @@ class _DeferredSignals:
 
 
 def versions() -> dict:
-    """The versions a run's outputs record: relvis-warp, Warp, NumPy, OpenCV, Python."""
+    """The versions a run's outputs record.
+
+    Returns:
+        ``{"relvis_warp", "warp", "numpy", "opencv", "python"}`` -> version strings.
+    Raises:
+        ImportError: OpenCV or Warp cannot be imported.
+    """
     import platform
 
     import cv2

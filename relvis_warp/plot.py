@@ -13,6 +13,8 @@ import numpy as np
 from ._arrays import to_numpy
 from .schlingel import AXES_TEX, PLANES, schlingel_project
 
+__all__ = ["feature_plots", "schlingel", "stream_plots"]
+
 _FIG4 = {"positive": "Fig. 4a", "unrestricted": "Fig. 4b", "temporal_positive": "Fig. 4c"}
 _COLORS = ("#1f5fa8", "#c8321e", "#2a8a3e", "#7a3fa0", "#c07a00", "#1a8f8f", "#555555")
 _MARKERS = ("o", "^", "s", "D", "v", "P", "X")
@@ -60,6 +62,11 @@ def schlingel(points, path, *, form: str = "unrestricted", labels=None, title=No
         device: where the projection runs (default: see :func:`relvis_warp.default_device`).
     Returns:
         ``path`` as a string.
+    Raises:
+        ImportError: matplotlib is not installed (naming the ``plot`` extra).
+        ValueError: a number of labels other than the number of groups; points or a form that
+            :func:`relvis_warp.schlingel.schlingel_project` refuses.
+        OSError: the PNG cannot be written.
     """
     Figure, FigureCanvasAgg, MultipleLocator = _mpl()
     groups = _groups(points)
@@ -154,9 +161,6 @@ def schlingel(points, path, *, form: str = "unrestricted", labels=None, title=No
     return path
 
 
-__all__ = ["schlingel"]
-
-
 def _save(canvas, fig, out: str, name: str) -> None:
     """A PNG under its final name only when complete: written as NAME.partial, then renamed."""
     tmp = os.path.join(out, name + ".partial")
@@ -197,10 +201,22 @@ def _read_records(out: str, path: str | None = None) -> dict[str, np.ndarray]:
 
 
 def stream_plots(out: str, summary, snap: dict | None, records: str | None = None) -> list[str]:
-    """The PNGs of a pipeline run: histogram peaks and lambda over time, and one frame's N_k view and sensor maps.
+    """The PNGs of a pipeline run: histogram peaks and lambda over time (``histograms.png``), and one frame's N_k
+    view and sensor maps (``snapshot.png``). Each is written under a ``.partial`` name, then renamed.
 
-    ``records``: the run's records file (default ``frames.parquet`` / ``frames.csv`` in ``out``). Returns the file
-    names written into ``out``.
+    Args:
+        out: the run's output folder.
+        summary: the run's :class:`~relvis_warp.pipeline.RunSummary` (its ``axes`` and ``config``).
+        snap: the snapshot (``frame``, ``N``, ``maps``, ``lam``, ``index``, ``channels``), or None for no
+            ``snapshot.png``.
+        records: the run's records file, Parquet or CSV by its name (default ``frames.parquet``, else
+            ``frames.csv`` in ``out``; a CSV is read by :func:`relvis_warp.io.table.read_table`).
+    Returns:
+        The file names written into ``out``.
+    Raises:
+        ImportError: matplotlib (or, for Parquet records, pyarrow) is not installed.
+        InputError: a records CSV that cannot be read.
+        OSError: a PNG cannot be written.
     """
     Figure, FigureCanvasAgg, _ = _mpl()
     cols = _read_records(out, records)
@@ -252,8 +268,22 @@ def stream_plots(out: str, summary, snap: dict | None, records: str | None = Non
 
 
 def feature_plots(out: str, density, corr) -> list[str]:
-    """The feature PNGs of a run: feature density against k (Fig. 16-18) and a correspondence overlay (Fig. 19-20):
-    matched features at t1 and t2, the line through each pair, and the vanishing point."""
+    """The feature PNGs of a run: feature density against k (Fig. 16-18, ``feature_density.png``) and a
+    correspondence overlay (Fig. 19-20, ``correspondence.png``): matched features at t1 and t2, the line through
+    each pair, and the vanishing point.
+
+    Args:
+        out: the run's output folder.
+        density: a :class:`~relvis_warp.features.FeatureDensity` (its ``detectors``, ``ks`` and ``mean()``), or
+            None for no density plot.
+        corr: ``(p1, p2, vanishing_point, frame, index)``: ``(M, 2)`` matched points at t1 and t2 in pixels, a
+            :class:`~relvis_warp.correspondence.VanishingPoint`, the ``(H, W[, C])`` frame and its index; or None.
+    Returns:
+        The file names written into ``out``.
+    Raises:
+        ImportError: matplotlib is not installed.
+        OSError: a PNG cannot be written.
+    """
     Figure, FigureCanvasAgg, _ = _mpl()
     written = []
     if density is not None and len(density.detectors):

@@ -32,15 +32,38 @@ _UNITS = {"accel": "m/s^2", "gyro": "rad/s", "mag": "T", "time": "s"}
 
 
 def video_id(path: str | None, size: int | None) -> str:
-    """A stable id of an input: the first 16 hex digits of SHA-256 over its absolute path and size in bytes."""
+    """A stable id of an input: the first 16 hex digits of SHA-256 over its absolute path and size in bytes.
+
+    Args:
+        path: the input file, or None (frames from memory).
+        size: its size in bytes, or None.
+    Returns:
+        16 lowercase hex digits.
+    Raises:
+        Nothing beyond ``os.path.abspath``.
+    """
     key = f"{os.path.abspath(path) if path else '<memory>'}\0{size if size is not None else -1}"
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
 def columns(*, axes, channels, imu: bool, host_detectors=(), fast: dict | None = None,
             correspondence: bool = False) -> list[tuple[str, str, bool, str, str]]:
-    """The record columns of a run, in order: ``(name, type, nullable, unit, description)``; type is one of
-    ``int64``, ``float64``, ``bool``, ``string``."""
+    """The record columns of a run, in order (``docs/outputs.md`` lists them).
+
+    Args:
+        axes: the sensor-map axis names (``accel_x`` ... ``time``), one ``lam_`` / ``green_`` / ``map_peak_`` group
+            each.
+        channels: the channel names by colour (``b``, ``g``, ``r``; ``gray``), one ``peak_`` group each.
+        imu: whether the run has an IMU log (the ``imu_*`` columns).
+        host_detectors: OpenCV detector names with a ``<name>_count`` column.
+        fast: the device FAST detector's settings (``{"threshold": t}``), or None for no ``fast_count`` columns.
+        correspondence: the ``matches`` and ``vp_*`` columns.
+    Returns:
+        ``(name, type, nullable, unit, description)`` tuples; type is one of ``int64``, ``float64``, ``bool``,
+        ``string``.
+    Raises:
+        KeyError: an axis of no known sensor group.
+    """
     out = [("frame", "int64", False, "", "frame index in the stream, from 0"),
            ("timestamp_ns", "int64", False, "ns", "frame time: ns since the video's clock zero (container "
             "presentation time), or on the sensor clock when a frames CSV retimes the stream")]
@@ -84,7 +107,16 @@ def columns(*, axes, channels, imu: bool, host_detectors=(), fast: dict | None =
 
 
 def schema(cols, metadata: dict):
-    """The pyarrow schema of :func:`columns`' output with field and schema metadata."""
+    """The pyarrow schema of :func:`columns`' output with field and schema metadata.
+
+    Args:
+        cols: :func:`columns`' list.
+        metadata: the schema's metadata (values written as strings).
+    Returns:
+        A ``pyarrow.Schema`` (each field's ``unit`` and ``description`` in its metadata).
+    Raises:
+        ImportError: pyarrow is not installed.
+    """
     import pyarrow as pa
 
     types = {"int64": pa.int64(), "float64": pa.float64(), "bool": pa.bool_(), "string": pa.string()}
@@ -104,7 +136,12 @@ class RecordWriter:
     """Rows into ``frames.parquet`` through ``frames.parquet.partial`` (see the module docstring).
 
     Args:
-        out: the output folder; ``cols``: :func:`columns`' list; ``metadata``: the schema's metadata.
+        out: the output folder (it exists).
+        cols: :func:`columns`' list.
+        metadata: the schema's metadata.
+
+    Raises:
+        OSError: the ``.partial`` file cannot be created.
     """
 
     def __init__(self, out: str, cols, metadata: dict):
@@ -139,7 +176,16 @@ class RecordWriter:
             self._csv.writerow(self.names)
 
     def write(self, batch: dict) -> None:
-        """Append rows: ``batch`` maps every column name to equal-length lists or 1-D arrays."""
+        """Append rows (Parquet: buffered into row groups of at least :data:`ROW_GROUP_ROWS`).
+
+        Args:
+            batch: every column name -> equal-length lists or 1-D arrays (extra keys are ignored).
+        Returns:
+            None.
+        Raises:
+            KeyError: a column missing from ``batch``.
+            OSError: the file cannot be written.
+        """
         missing = [n for n in self.names if n not in batch]
         if missing:
             raise KeyError(f"records: batch lacks columns {missing}")
@@ -167,8 +213,13 @@ class RecordWriter:
         self._buf, self._buffered = [], 0
 
     def rows_on_disk(self) -> int:
-        """The rows in the finished file (after :meth:`close`, committed or not; 0 if there is none): read from the
-        file itself."""
+        """The rows in the finished file, read from the file itself.
+
+        Returns:
+            The row count after :meth:`close` (committed or not); 0 while open or when there is no file.
+        Raises:
+            OSError: the file cannot be read.
+        """
         path = self.path if self._committed else self.partial
         if not os.path.exists(path) or self._writer is not None or self._fh is not None:
             return 0
@@ -186,9 +237,17 @@ class RecordWriter:
         return path if self._closed and os.path.exists(path) else None
 
     def close(self, commit: bool = True) -> str | None:
-        """Finish the file; with ``commit`` give it its final name now (else at :meth:`commit`, so that a run can put
-        all its outputs in place together). Returns the final file name (None if nothing was written: then no file
-        is left)."""
+        """Finish the file.
+
+        Args:
+            commit: give it its final name now (else at :meth:`commit`, so that a run can put all its outputs in
+                place together).
+        Returns:
+            The final file name (``frames.parquet`` or ``frames.csv``), or None if no row was written (then no file
+            is left).
+        Raises:
+            OSError: the file cannot be finished or renamed.
+        """
         if self._writer is not None:
             self._flush_groups()
             self._writer.close()
@@ -207,7 +266,13 @@ class RecordWriter:
         return os.path.basename(self.path)
 
     def commit(self) -> None:
-        """Give the finished file its final name (after ``close(commit=False)``; once)."""
+        """Give the finished file its final name (after ``close(commit=False)``; once, later calls do nothing).
+
+        Returns:
+            None.
+        Raises:
+            OSError: the rename fails.
+        """
         if self._closed and not self._committed and os.path.exists(self.partial):
             os.replace(self.partial, self.path)
             self._committed = True

@@ -61,6 +61,7 @@ __all__ = [
     "STANDARD_GRAVITY",
     "ImuLog",
     "detect_imu_format",
+    "expand_axes",
     "parse_columns",
     "parse_units",
     "read_asl_imu",
@@ -101,7 +102,9 @@ _UNIT_ALIASES = {"µT": "uT", "μT": "uT", "µs": "us", "μs": "us"}
 class ImuLog:
     """One IMU recording in SI units with int64 nanosecond timestamps.
 
-    Attributes:
+    The constructor's arguments are the attributes of the same names.
+
+    Args:
         t_ns: ``(N,)`` int64 timestamps, strictly increasing.
         gyro: ``(N, 3)`` float64 angular rate in rad/s, or None.
         accel: ``(N, 3)`` float64 specific force in m/s^2 (gravity included), or None.
@@ -112,8 +115,10 @@ class ImuLog:
             ``warnings`` (the messages warned), ``updates`` and ``notes`` (sensors that repeat values), and
             ``offset_ns`` / ``slice_ns`` after :meth:`with_offset` / :meth:`slice`.
 
-    Constructing one directly validates shapes, dtypes and the time order (``InputError`` otherwise); at
-    least one sensor must be present.
+    Constructing one directly validates shapes, dtypes and the time order; at least one sensor must be present.
+
+    Raises:
+        InputError: ``t_ns`` not 1-D integers or not strictly increasing, a sensor array not ``(N, 3)``, no sensor.
     """
 
     t_ns: np.ndarray
@@ -190,7 +195,16 @@ class ImuLog:
         return ImuLog(t_ns, provenance=p, **sel)
 
     def slice(self, t0_ns: int | None = None, t1_ns: int | None = None) -> ImuLog:
-        """The samples with ``t0_ns <= t < t1_ns`` (None: unbounded), as a new log (provenance ``slice_ns``)."""
+        """The samples with ``t0_ns <= t < t1_ns``, as a new log (provenance ``slice_ns``).
+
+        Args:
+            t0_ns: the first time kept (int ns), or None: from the start.
+            t1_ns: the first time no longer kept (int ns), or None: to the end.
+        Returns:
+            A new :class:`ImuLog` (possibly empty).
+        Raises:
+            InputError: a bound that is not an integer.
+        """
         lo = 0 if t0_ns is None else int(np.searchsorted(self.t_ns, _as_int(t0_ns, "t0_ns"), "left"))
         hi = len(self) if t1_ns is None else int(np.searchsorted(self.t_ns, _as_int(t1_ns, "t1_ns"), "left"))
         hi = max(hi, lo)
@@ -201,6 +215,13 @@ class ImuLog:
 
         With Kalibr's convention ``t_imu = t_cam + shift``, ``imu.with_offset(-shift)`` puts the log on the
         camera's clock.
+
+        Args:
+            shift_ns: integer nanoseconds.
+        Returns:
+            A new :class:`ImuLog`.
+        Raises:
+            InputError: ``shift_ns`` is not an integer.
         """
         s = _as_int(shift_ns, "shift_ns")
         return self._derived(self.t_ns + np.int64(s), slice(None),
@@ -212,6 +233,8 @@ class ImuLog:
         Args:
             axes: axis names such as ``["accel_x", "gyro_z", "mag_x"]``; a sensor name (``"gyro"``) stands for
                 its three axes; None: every axis present (:attr:`axes`).
+        Returns:
+            ``(N, A)`` float64, C-contiguous (a new array: the log's own data in SI units).
         Raises:
             InputError: an unknown axis name, or an axis of a sensor this log does not have.
         """
@@ -229,7 +252,15 @@ class ImuLog:
 
 
 def expand_axes(axes: Iterable[str] | str) -> tuple[str, ...]:
-    """Validate axis names and expand sensor names (``"gyro"`` -> ``gyro_x, gyro_y, gyro_z``)."""
+    """Validate axis names and expand sensor names (``"gyro"`` -> ``gyro_x, gyro_y, gyro_z``).
+
+    Args:
+        axes: a name or names, each a sensor (:data:`SENSORS`) or an axis (:data:`AXES`).
+    Returns:
+        The axis names, in the order given.
+    Raises:
+        InputError: an unknown name, or no name at all.
+    """
     if isinstance(axes, str):
         axes = [axes]
     out = []
@@ -398,6 +429,15 @@ def read_asl_imu(path) -> ImuLog:
     The header is ``#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],
     a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]``; columns are matched by the name before the
     bracket, so spacing inside the unit brackets does not matter. Bad-input policies: see the module docstring.
+
+    Args:
+        path: the file.
+    Returns:
+        An :class:`ImuLog` with ``gyro`` and ``accel``.
+    Raises:
+        InputError: every bad-input case of the module docstring.
+    Warns:
+        RelvisWarning: rows dropped, sorted or deduplicated.
     """
     table = read_table(path)
     cols = table.find_columns(_ASL_COLUMNS, key=_asl_key)
@@ -408,6 +448,15 @@ def read_phone_imu(path) -> ImuLog:
     """Read the phone-walk layout: ``timestamp_ns``, ``gyro_{x,y,z}_rad_s``, ``accel_{x,y,z}_m_s2`` (SI already).
 
     Bad-input policies: see the module docstring.
+
+    Args:
+        path: the file.
+    Returns:
+        An :class:`ImuLog` with ``gyro`` and ``accel``.
+    Raises:
+        InputError: every bad-input case of the module docstring.
+    Warns:
+        RelvisWarning: rows dropped, sorted or deduplicated.
     """
     table = read_table(path)
     cols = table.find_columns(_PHONE_COLUMNS)
@@ -422,6 +471,16 @@ def read_xio_imu(path) -> ImuLog:
     The magnetometer updates more slowly than the log (about 20 Hz in Fusion's example) and repeats its value
     in between: rows are kept, and ``provenance["updates"]["mag"]`` / ``provenance["notes"]`` report it.
     Bad-input policies: see the module docstring.
+
+    Args:
+        path: the file.
+    Returns:
+        An :class:`ImuLog` with ``gyro``, ``accel`` and, when the file has it, ``mag``.
+    Raises:
+        InputError: every bad-input case of the module docstring (a magnetometer with only some of its three
+            columns: missing columns).
+    Warns:
+        RelvisWarning: rows dropped, sorted or deduplicated.
     """
     table = read_table(path)
     wanted = dict(_XIO_COLUMNS)
@@ -444,9 +503,13 @@ def read_csv_imu(path, columns: Mapping[str, str], units: Mapping[str, str] | No
         units: ``{"t": "s"|"ms"|"us"|"ns", "gyro": "rad/s"|"deg/s", "accel": "m/s^2"|"g",
             "mag": "T"|"mT"|"uT"|"nT"|"G"}``; missing keys mean ns and SI.
         delimiter: one character.
+    Returns:
+        An :class:`ImuLog` with the sensors ``columns`` names.
     Raises:
         InputError: unknown column keys or units, incomplete sensors, and every bad-input case of the module
             docstring.
+    Warns:
+        RelvisWarning: rows dropped, sorted or deduplicated.
     """
     _check_column_keys(columns)
     u = _check_units(units)
@@ -494,6 +557,10 @@ def parse_columns(text: str) -> dict[str, str]:
     around both stripped; a header name cannot contain a comma). The result names ``t`` and all three axes of at
     least one sensor, as :func:`read_csv_imu` needs.
 
+    Args:
+        text: the mapping as typed, e.g. ``"t=time,gyro_x=gx,gyro_y=gy,gyro_z=gz"``.
+    Returns:
+        ``{"t": "time", "gyro_x": "gx", ...}`` in the order given.
     Raises:
         InputError: empty text, an item without ``key=value``, a key given twice, an unknown key, ``t`` missing,
             only part of a sensor's axes, or no sensor.
@@ -507,6 +574,10 @@ def parse_units(text: str) -> dict[str, str]:
     """Parse the command-line units ``t=s,gyro=deg/s,accel=g,mag=uT`` for :func:`read_csv_imu` (keys ``t``,
     ``gyro``, ``accel``, ``mag``; unit names as :func:`read_csv_imu` lists them).
 
+    Args:
+        text: the units as typed.
+    Returns:
+        ``{"t": "s", "gyro": "deg/s", ...}`` as given (``µT`` kept as typed; :func:`read_csv_imu` accepts it).
     Raises:
         InputError: bad syntax (as :func:`parse_columns`), an unknown key or unit name.
     """
@@ -523,6 +594,10 @@ _CSV_OPTIONS = ("columns", "units", "delimiter")
 def detect_imu_format(path) -> str:
     """The format name (``"asl"``, ``"phone"`` or ``"xio"``) that a file's header line matches.
 
+    Args:
+        path: the file (only its header is read).
+    Returns:
+        ``"phone"``, ``"xio"`` or ``"asl"``.
     Raises:
         InputError: the file cannot be read, or the header matches none (use ``format="csv"`` with columns).
     """
@@ -546,6 +621,12 @@ def read_imu(path, format: str = "auto", **kw) -> ImuLog:
     :func:`read_csv_imu` (``columns`` as a mapping, e.g. from :func:`parse_columns`); a keyword left at None
     counts as not given, so a caller can always pass all three.
 
+    Args:
+        path: the file.
+        format: one of :data:`FORMATS`, ``"euroc"`` (``"asl"``) or ``"auto"``; case-insensitive.
+        **kw: ``columns``, ``units``, ``delimiter`` for the csv format (see :func:`read_csv_imu`).
+    Returns:
+        An :class:`ImuLog`.
     Raises:
         InputError: an unknown format name, ``columns``/``units``/``delimiter`` for a format other than csv,
             csv without ``columns``, and everything the reader raises.

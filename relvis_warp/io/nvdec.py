@@ -65,13 +65,27 @@ COLOR_POLICIES = ("opencv", "stream")
 
 
 class NvdecUnavailable(RelvisError, ImportError):
-    """PyNvVideoCodec is not installed or cannot be loaded (no NVIDIA driver with NVDEC); names the extra."""
+    """PyNvVideoCodec is not installed or cannot be loaded (no NVIDIA driver with NVDEC); names the extra.
+
+    Args:
+        *args: the message (as for ``ImportError``).
+
+    Raises:
+        Nothing beyond ``ImportError``'s constructor.
+    """
 
 
 class NvdecUnsupported(SourceError):
     """NVDEC (or this source) cannot decode the file: an unsupported codec, bit depth or chroma format.
 
-    ``open_source(..., backend="nvdec" | "auto")`` falls back to OpenCV on it; ``NvdecSource`` itself raises it."""
+    ``open_source(..., backend="nvdec" | "auto")`` falls back to OpenCV on it; ``NvdecSource`` itself raises it.
+
+    Args:
+        problem, path, line, column, value: as for :class:`~relvis_warp.errors.InputError`.
+
+    Raises:
+        TypeError: as :class:`~relvis_warp.errors.InputError`.
+    """
 
 
 def _one_line(e: BaseException) -> str:
@@ -80,7 +94,14 @@ def _one_line(e: BaseException) -> str:
 
 
 def pynvvideocodec():
-    """The ``PyNvVideoCodec`` module, or :class:`NvdecUnavailable` with the reason and the extra to install."""
+    """The ``PyNvVideoCodec`` module, imported.
+
+    Returns:
+        The module.
+    Raises:
+        NvdecUnavailable: it is not installed, or cannot load the driver's NVDEC libraries (the reason and the
+            extra to install in the message).
+    """
     try:
         import PyNvVideoCodec as nvc
     except ImportError as e:
@@ -92,7 +113,13 @@ def pynvvideocodec():
 
 
 def available() -> bool:
-    """Whether PyNvVideoCodec can be imported here (and so ``backend="nvdec"`` can be tried)."""
+    """Whether PyNvVideoCodec can be imported here (and so ``backend="nvdec"`` can be tried).
+
+    Returns:
+        True where :func:`pynvvideocodec` succeeds.
+    Raises:
+        Nothing beyond the import itself (its failures give False).
+    """
     try:
         pynvvideocodec()
     except NvdecUnavailable:
@@ -102,7 +129,15 @@ def available() -> bool:
 
 def use_nvdec(device) -> bool:
     """``backend="auto"``'s choice: NVDEC when ``device`` (None: the default device) is CUDA and PyNvVideoCodec
-    imports."""
+    imports.
+
+    Args:
+        device: a Warp device or its name, or None (any CUDA device present).
+    Returns:
+        Whether to decode with NVDEC (an unknown device name: False).
+    Raises:
+        Nothing beyond Warp's initialisation.
+    """
     init()
     if device is None:
         cuda = wp.is_cuda_available()
@@ -426,6 +461,17 @@ class NvdecSource(VideoSource):
     decode raises :class:`NvdecUnsupported` here (``open_source`` then falls back to OpenCV), one that cannot be
     read at all :class:`~relvis_warp.errors.SourceError`, and ``shape`` is the decoded frame's. Without
     PyNvVideoCodec: :class:`NvdecUnavailable`. A CPU ``device``: ``ValueError``.
+
+    Raises:
+        NvdecUnsupported: a codec, bit depth or chroma format NVDEC (or this source) cannot decode, or no frame
+            decoded.
+        SourceError: a missing file, a directory, a file PyNvVideoCodec cannot open, ``start`` past the end.
+        NvdecUnavailable: PyNvVideoCodec missing or unloadable.
+        ValueError: a CPU device, an unknown ``order``/``chroma``/``color``/``rotate``/matrix, ``ring`` < 2, bad
+            ``start``/``stop``/``step``.
+        TypeError: ``full_range`` neither a bool nor None.
+    Warns:
+        RelvisWarning: a rotation tag left unapplied (``rotate="none"``); while iterating, as VideoSource.
     """
 
     _kind = "nvdec"

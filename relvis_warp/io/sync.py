@@ -46,7 +46,9 @@ __all__ = ["FRAME_REFERENCES", "Alignment", "StreamAligner", "align", "frame_tim
 class Alignment:
     """Frames matched to IMU samples; every per-frame array has the frames' length N. See the module docstring.
 
-    Attributes:
+    Made by :func:`align`; the constructor's arguments are the attributes of the same names.
+
+    Args:
         frame_t_ns: ``(N,)`` int64 frame times on the camera clock, as given.
         imu_t_ns: ``(N,)`` int64 the same instants on the IMU clock, ``frame_t_ns + shift_ns``.
         shift_ns: the clock offset used (``t_imu = t_cam + shift``).
@@ -57,6 +59,9 @@ class Alignment:
         largest_gap_ns: ``(N,)`` int64, the longest IMU sample interval overlapping the frame's interval.
         max_gap_ns: the threshold ``gap`` uses.
         gap: ``(N,)`` bool, ``largest_gap_ns > max_gap_ns``.
+
+    Raises:
+        Nothing beyond the dataclass constructor (the arrays are taken as given).
     """
 
     frame_t_ns: np.ndarray
@@ -85,7 +90,15 @@ class Alignment:
         return self.in_range & ~self.gap
 
     def interval(self, n: int) -> slice:
-        """The slice of IMU sample indices in frame n's interval ``[t_{n-1}, t_n)``."""
+        """The IMU samples in frame n's interval ``[t_{n-1}, t_n)``.
+
+        Args:
+            n: the frame index.
+        Returns:
+            The slice of IMU sample indices (empty for frame 0).
+        Raises:
+            IndexError: no frame ``n``.
+        """
         return slice(int(self.start[n]), int(self.stop[n]))
 
     @property
@@ -259,12 +272,27 @@ class StreamAligner:
         self.t0_ns, self.t1_ns = int(self._t[0]), int(self._t[-1])
 
     def reset(self) -> None:
-        """Start a new stream (the next frame is a first frame)."""
+        """Start a new stream (the next frame is a first frame).
+
+        Returns:
+            None.
+        Raises:
+            Nothing beyond attribute assignment.
+        """
         self._prev = None
 
     def __call__(self, t_cam_ns: int) -> tuple[np.ndarray, bool, int, bool]:
-        """Match the next frame (camera-clock ns, later than the last): ``(values (A,), in_range, samples in
-        [t_{n-1}, t_n), gap)``; values are NaN outside the log's range."""
+        """Match the next frame of the stream.
+
+        Args:
+            t_cam_ns: the frame's time in integer ns on the camera clock, later than the frame before.
+        Returns:
+            ``(values, in_range, samples, gap)``: ``(A,)`` float64 axes interpolated at the frame's IMU time (NaN
+            outside the log's range), whether that time lies in the log's range, the number of IMU samples in
+            ``[t_{n-1}, t_n)``, and whether an IMU gap longer than the threshold overlaps the interval.
+        Raises:
+            InputError: a time not later than the previous frame's.
+        """
         tq = int(t_cam_ns) + self.shift_ns
         if self._prev is not None and tq <= self._prev:
             raise InputError(f"frame times must strictly increase: {tq - self.shift_ns} ns after "
@@ -318,6 +346,9 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
             ``"exposure_mid"`` adds ``exposure_ns / 2`` (the middle of the first row's exposure);
             ``"frame_mid"`` adds ``(exposure_ns + readout_ns) / 2`` (the middle of the middle row's exposure
             under a rolling shutter), the instant that best represents the whole frame.
+    Returns:
+        ``(frame_number, timestamp_ns)``: two ``(F,)`` int64 arrays in file order (a host-side table, not a kernel
+        result).
     Raises:
         InputError: unreadable file, missing columns, non-numeric or empty cells, a frame number that is not a
             whole number >= 0, a time outside int64 nanoseconds, timestamps not strictly increasing or frame

@@ -95,7 +95,15 @@ _BLOCK_CELLS = 1 << 16  # frames x posts per block when a whole post table is co
 class FrameTruth:
     """One frame's ground truth (:meth:`SyntheticTruth.at`): the row ``i`` of each of :class:`SyntheticTruth`'s
     per-frame tables, e.g. ``R`` ``(3, 3)``, ``post_depth`` ``(P,)``, ``post_px`` ``(P, 2)``, ``vehicle_box``
-    ``(4,)``, ``t_ns`` an ``np.int64``. Equal, bit for bit, to ``truth.<name>[i]``."""
+    ``(4,)``, ``t_ns`` an ``np.int64``. Equal, bit for bit, to ``truth.<name>[i]``.
+
+    Args:
+        i: the frame index; every other argument: that frame's row of the :class:`SyntheticTruth` attribute of the
+            same name (made by :meth:`SyntheticTruth.at`).
+
+    Raises:
+        Nothing beyond the dataclass constructor (the values are taken as given).
+    """
 
     i: int
     t_ns: np.int64
@@ -152,6 +160,14 @@ class SyntheticTruth:
     for long scenes use :meth:`at` rather than ``truth.post_depth[i]``. Either way the values are the same, bit for
     bit. ``SyntheticTruth(K=..., t_ns=..., ...)`` (every attribute below, by keyword or in this order) wraps
     given arrays instead (:meth:`at` then indexes them).
+
+    Args:
+        *args: the :class:`SyntheticScene` (the scene makes its own as ``scene.truth``), or the attributes' arrays
+            in the order below.
+        **arrays: the attributes' arrays by name.
+
+    Raises:
+        TypeError: too many, unknown, repeated or missing arrays.
 
     Attributes:
         K: ``(3, 3)`` intrinsics.
@@ -232,7 +248,16 @@ class SyntheticTruth:
         return tuple(k for k in _TRUTH_FIELDS if k in self.__dict__)
 
     def at(self, i: int) -> FrameTruth:
-        """Frame ``i``'s truth (each per-frame table's row ``i``), computed for that frame alone."""
+        """Frame ``i``'s truth (each per-frame table's row ``i``), computed for that frame alone.
+
+        Args:
+            i: the frame index, 0 <= i < n_frames.
+        Returns:
+            A :class:`FrameTruth` (host-side NumPy values, equal bit for bit to the tables' rows).
+        Raises:
+            InputError: ``i`` is not an integer frame index in range (a scene's truth).
+            IndexError: ``i`` out of range (given arrays).
+        """
         if self._scene is None:
             return FrameTruth(i=int(i), **{k: self.__dict__[k][i] for k in _FRAME_FIELDS})
         i = self._scene._index(i)
@@ -384,6 +409,10 @@ class SyntheticScene:
         threads: CPU only: render each frame as this many row bands launched side by side from host threads (a
             Warp CPU launch runs on one thread; default: the number of cores, at most 4). The result does not
             depend on it. CUDA always renders a frame with one launch.
+
+    Raises:
+        InputError: a parameter of the wrong type or out of its range (the message names it).
+        ValueError: an unknown ``device``.
     """
 
     channels = 3
@@ -450,25 +479,57 @@ class SyntheticScene:
     # trajectory (vectorised over t, seconds)
 
     def sway(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """``(angles, rates)``: yaw, pitch, roll (rad) and their derivatives (rad/s), each ``(..., 3)``, at ``t`` s."""
+        """The camera's sway at ``t``.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(angles, rates)``: yaw, pitch, roll (rad) and their derivatives (rad/s), each ``(..., 3)`` float64.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         t = np.asarray(t, dtype=np.float64)[..., None]
         w = 2.0 * np.pi * self.sway_frequency
         arg = w * t + self.sway_phase
         return self.sway_amplitude * np.sin(arg), self.sway_amplitude * w * np.cos(arg)
 
     def rotation(self, t) -> np.ndarray:
-        """Camera -> world rotations ``(..., 3, 3)`` at ``t`` s: ``R_y(yaw) R_x(pitch) R_z(roll)``."""
+        """Camera -> world rotations at ``t``: ``R_y(yaw) R_x(pitch) R_z(roll)``.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(..., 3, 3)`` float64.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         a, _ = self.sway(t)
         return _rot_y(a[..., 0]) @ _rot_x(a[..., 1]) @ _rot_z(a[..., 2])
 
     def position(self, t) -> np.ndarray:
-        """Camera centre in the world ``(..., 3)`` at ``t`` s."""
+        """The camera centre in the world at ``t``.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(..., 3)`` float64 metres.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         t = np.asarray(t, dtype=np.float64)
         z = self.speed * t + 0.5 * self.acceleration * t * t
         return np.stack([np.zeros_like(t), np.full_like(t, -self.camera_height), z], -1)
 
     def velocity(self, t) -> np.ndarray:
-        """Camera velocity in the world ``(..., 3)`` (m/s) at ``t`` s."""
+        """The camera's velocity in the world at ``t``.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(..., 3)`` float64 m/s.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         t = np.asarray(t, dtype=np.float64)
         return np.stack([np.zeros_like(t), np.zeros_like(t), self.speed + self.acceleration * t], -1)
 
@@ -476,6 +537,13 @@ class SyntheticScene:
         """Body angular velocity ``(..., 3)`` (rad/s, camera frame) at ``t`` s: ``[w]_x = R^T dR/dt``.
 
         With ``R = R_y R_x R_z``: ``w = yaw' (R_x R_z)^T e_y + pitch' R_z^T e_x + roll' e_z``.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(..., 3)`` float64 rad/s in the camera frame.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
         """
         a, r = self.sway(t)
         rx, rz = _rot_x(a[..., 1]), _rot_z(a[..., 2])
@@ -485,15 +553,31 @@ class SyntheticScene:
         return w
 
     def specific_force(self, t) -> np.ndarray:
-        """Accelerometer reading ``R^T (a - g)`` ``(..., 3)`` in m/s^2 (camera frame) at ``t`` s."""
+        """The accelerometer reading ``R^T (a - g)`` at ``t``.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(..., 3)`` float64 m/s^2 in the camera frame (gravity included).
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         t = np.asarray(t, dtype=np.float64)
         a = np.zeros(t.shape + (3,))
         a[..., 2] = self.acceleration
         return _mv(_mT(self.rotation(t)), a - GRAVITY)
 
     def vehicle_box_world(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """The overtaking vehicle's world box ``(min, max)``, each ``(..., 3)``, at ``t`` s (it stands on the road;
-        its rear is ``vehicle_start + vehicle_speed t`` metres ahead of the camera's start)."""
+        """The overtaking vehicle's axis-aligned box in the world at ``t`` (it stands on the road; its rear is
+        ``vehicle_start + vehicle_speed t`` metres ahead of the camera's start).
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``(min, max)``, each ``(..., 3)`` float64 metres.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         t = np.asarray(t, dtype=np.float64)
         w, h, ln = self.vehicle_size
         rear = self.vehicle_start + self.vehicle_speed * t
@@ -502,8 +586,16 @@ class SyntheticScene:
         return lo, hi
 
     def vehicle_parts_world(self, t) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The vehicle's two boxes ``[(min, max) of the body, (min, max) of the cabin]`` at ``t`` s: the body is the
-        lower part of :meth:`vehicle_box_world`, the cabin a shorter, narrower box on it."""
+        """The vehicle's two boxes at ``t``: the body, the lower part of :meth:`vehicle_box_world`, and the cabin, a
+        shorter, narrower box on it.
+
+        Args:
+            t: times in seconds since frame 0, any shape ``(...)``.
+        Returns:
+            ``[(min, max) of the body, (min, max) of the cabin]``, each ``(..., 3)`` float64 metres.
+        Raises:
+            Nothing beyond NumPy's conversion of ``t`` to float64.
+        """
         lo, hi = self.vehicle_box_world(t)
         w, h, ln = self.vehicle_size
         body_lo = lo.copy()
@@ -517,7 +609,15 @@ class SyntheticScene:
         return [(body_lo, hi), (c_lo, c_hi)]
 
     def frame_time(self, i) -> np.ndarray:
-        """Seconds since the start of frame(s) ``i``."""
+        """The time of frame(s) ``i``.
+
+        Args:
+            i: frame index or indices, any shape.
+        Returns:
+            Seconds since frame 0, float64 of ``i``'s shape.
+        Raises:
+            Nothing beyond NumPy's conversion of ``i`` to float64.
+        """
         return np.asarray(i, dtype=np.float64) / self.fps
 
     @property
@@ -545,8 +645,17 @@ class SyntheticScene:
         return 2.75 if side > 0 else -6.25
 
     def project(self, points, i) -> tuple[np.ndarray, np.ndarray]:
-        """World points ``(..., 3)`` seen in frame ``i``: pixels ``(..., 2)`` (NaN at depth < 1 mm) and depth
-        ``(...)`` (camera z, metres)."""
+        """World points as frame ``i`` sees them (the truth's projection; a host-side NumPy computation).
+
+        Args:
+            points: ``(..., 3)`` world points in metres.
+            i: the frame index.
+        Returns:
+            ``(pixels, depth)``: ``(..., 2)`` float64 pixel coordinates (NaN at depth < 1 mm) and ``(...)`` camera z
+            in metres.
+        Raises:
+            InputError: ``i`` is not an integer frame index in range.
+        """
         i = self._index(i)
         rows = self._truth_rows(np.array([i]), ())
         pc = _mv(rows["R_cw"][0], np.asarray(points, dtype=np.float64)) + rows["T_cw"][0]
@@ -655,8 +764,13 @@ class SyntheticScene:
         """The IMU stream at ``rate`` Hz (default ``imu_rate``) on the frames' clock, from frame 0's time to the first
         sample at or after the last frame's (so every frame time lies inside the log).
 
-        Returns an :class:`~relvis_warp.io.imu.ImuLog`: ``t_ns`` int64, ``gyro`` (rad/s), ``accel`` (m/s^2, gravity
-        included), ``mag`` (tesla), all ``(N, 3)`` float64 in the camera/IMU frame, exact (no noise).
+        Args:
+            rate: samples per second (> 0); None: the scene's ``imu_rate``.
+        Returns:
+            An :class:`~relvis_warp.io.imu.ImuLog`: ``t_ns`` int64, ``gyro`` (rad/s), ``accel`` (m/s^2, gravity
+            included), ``mag`` (tesla), all ``(N, 3)`` float64 in the camera/IMU frame, exact (no noise).
+        Raises:
+            InputError: a rate that is not a positive finite number.
         """
         rate = self.imu_rate if rate is None else _float("rate", rate, positive=True)
         m = int(np.ceil(self.duration * rate - 1e-9)) + 1  # the last sample at or after the last frame
@@ -725,7 +839,13 @@ class SyntheticScene:
         return out
 
     def empty_frame(self) -> wp.array:
-        """A ``(H, W, 3)`` uint8 device buffer for ``render(i, out=...)``."""
+        """A frame buffer for ``render(i, out=...)``.
+
+        Returns:
+            A new ``(H, W, 3)`` uint8 ``wp.array`` on the scene's device (uninitialised).
+        Raises:
+            Nothing beyond Warp's allocation.
+        """
         return wp.empty(self.shape, dtype=wp.uint8, device=self.device)
 
     def render(self, i: int, out: wp.array | None = None, labels: wp.array | None = None) -> wp.array:
@@ -739,6 +859,10 @@ class SyntheticScene:
                 (:data:`LABELS`: 0 background (sky, clouds, distant trees), 1 ground, 2 post, 3 vehicle).
         Returns:
             ``out`` (or the new array).
+        Raises:
+            InputError: ``i`` not an integer frame index in range; ``out`` / ``labels`` of the wrong shape or dtype,
+                on another device, or not contiguous.
+            TypeError: ``out`` / ``labels`` not a ``wp.array``.
         """
         i = self._index(i)
         out = self.empty_frame() if out is None else self._check_out("out", out, self.shape)
@@ -783,13 +907,29 @@ class SyntheticScene:
                   device=self.device)
 
     def label_image(self, i: int) -> np.ndarray:
-        """``(H, W)`` uint8 NumPy label image of frame ``i`` (:data:`LABELS`; a host copy)."""
+        """What each pixel of frame ``i`` shows (:data:`LABELS`).
+
+        Args:
+            i: the frame index.
+        Returns:
+            ``(H, W)`` uint8 NumPy label image (a host copy: ground truth, not a kernel result in the caller's kind).
+        Raises:
+            InputError: ``i`` is not an integer frame index in range.
+        """
         lab = wp.empty(self.shape[:2], dtype=wp.uint8, device=self.device)
         self.render(i, labels=lab)
         return np.array(lab.numpy(), copy=True)
 
     def frame(self, i: int) -> np.ndarray:
-        """Frame ``i`` as a ``(H, W, 3)`` uint8 NumPy array (a host copy)."""
+        """Frame ``i`` on the host (:meth:`render` gives the device array).
+
+        Args:
+            i: the frame index.
+        Returns:
+            ``(H, W, 3)`` uint8 BGR NumPy array (a host copy).
+        Raises:
+            InputError: ``i`` is not an integer frame index in range.
+        """
         return np.array(self.render(i).numpy(), copy=True)
 
     # --------------------------------------------------------------------------------------------------------------
@@ -805,6 +945,10 @@ class SyntheticScene:
             reuse: with device frames, render every frame into one buffer (nothing is allocated per frame; a
                 frame is valid only until the next one is asked for, so not for consumers that queue frames).
                 Default: a new array per frame.
+        Returns:
+            A :class:`SyntheticSource` (a :class:`~relvis_warp.io.video.FrameSource`).
+        Raises:
+            Nothing beyond the source's constructor.
         """
         dev = self.device_frames if device_frames is None else bool(device_frames)
         return SyntheticSource(self, dev, bool(reuse))
@@ -820,7 +964,14 @@ class SyntheticScene:
                 yield t, np.array(buf.numpy(), copy=True)
 
     def info(self) -> dict:
-        """What the scene is, for run summaries (frame-source protocol)."""
+        """What the scene is, for run summaries.
+
+        Returns:
+            A JSON-friendly dict: ``kind`` (``"synthetic"``), ``path`` (None), size, ``frame_count``, ``fps``,
+            ``seed``, speeds, ``device`` and ``intrinsics``.
+        Raises:
+            Nothing beyond building the dict.
+        """
         return {"kind": "synthetic", "path": None, "width": self.width, "height": self.height,
                 "channels": self.channels, "frame_count": self.frame_count, "fps": self.fps, "seed": self.seed,
                 "speed_m_s": self.speed, "vehicle_speed_m_s": self.vehicle_speed, "device": str(self.device),
@@ -830,7 +981,13 @@ class SyntheticScene:
         return iter(self.source())
 
     def close(self) -> None:
-        """Stop the CPU render threads (frame-source protocol); rendering afterwards runs on the calling thread."""
+        """Stop the CPU render threads; rendering afterwards runs on the calling thread.
+
+        Returns:
+            None.
+        Raises:
+            Nothing beyond the thread pool's shutdown.
+        """
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
@@ -913,6 +1070,8 @@ class SyntheticSource(FrameSource):
     def close(self) -> None:
         """Close the source and stop the scene's CPU render threads (:meth:`SyntheticScene.close`).
 
+        Returns:
+            None.
         Raises:
             Nothing beyond what stopping the threads raises.
         """

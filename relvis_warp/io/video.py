@@ -1,9 +1,11 @@
 """Frame sources: video files (OpenCV or PyAV), EuRoC/ASL image sequences and in-memory stacks.
 
-Every source is iterable and yields ``(timestamp_ns, frame)``: ``timestamp_ns`` a Python ``int`` (strictly
-increasing), ``frame`` a ``(H, W, C)`` uint8 NumPy array with C in {1, 3}, channels in OpenCV's order (BGR).
-Videos always give C = 3; image sequences keep what the files hold (gray -> C = 1, colour -> 3, BGRA loses
-its alpha). :meth:`FrameSource.iter_indexed` also yields the container index: ``(index, timestamp_ns, frame)``.
+Every source is a :class:`FrameSource` (so are :class:`~relvis_warp.io.nvdec.NvdecSource` and
+:class:`~relvis_warp.io.synthetic.SyntheticSource`): iterable, it yields ``(timestamp_ns, frame)``,
+``timestamp_ns`` a Python ``int`` (strictly increasing), ``frame`` a ``(H, W, C)`` uint8 NumPy array with C in
+{1, 3}, channels in OpenCV's order (BGR). Videos always give C = 3; image sequences keep what the files hold
+(gray -> C = 1, colour -> 3, BGRA loses its alpha). :meth:`FrameSource.iter_indexed` also yields the container
+index: ``(index, timestamp_ns, frame)``.
 
 Each source has ``width``, ``height``, ``channels``, ``shape`` (of the frames it yields, known at open),
 ``frame_count`` (what the container or list reports for the whole file, ignoring ``start``/``stop``/``step``;
@@ -87,10 +89,10 @@ __all__ = [
 ]
 
 BACKENDS = ("opencv", "pyav", "nvdec", "auto")
-"""The video backends :func:`~relvis_warp.io.opener.open_source` takes: ``"opencv"`` (default) and ``"pyav"`` (optional ``av``), the CPU
-decoders of :class:`VideoSource`; ``"nvdec"`` (:class:`relvis_warp.io.nvdec.NvdecSource`, optional PyNvVideoCodec:
-frames decoded and kept on the CUDA device) and ``"auto"`` (nvdec when the device is CUDA and PyNvVideoCodec imports,
-else opencv)."""
+"""The video backends :func:`~relvis_warp.io.opener.open_source` takes: ``"opencv"`` (default) and ``"pyav"``
+(optional ``av``), the CPU decoders of :class:`VideoSource`; ``"nvdec"`` (:class:`relvis_warp.io.nvdec.NvdecSource`,
+optional PyNvVideoCodec: frames decoded and kept on the CUDA device) and ``"auto"`` (nvdec when the device is CUDA and
+PyNvVideoCodec imports, else opencv)."""
 
 CPU_BACKENDS = ("opencv", "pyav")
 """The decoders :class:`VideoSource` itself takes."""
@@ -315,6 +317,8 @@ class FrameSource(abc.ABC):
     def close(self) -> None:
         """Release the decoder (idempotent); a pass in progress stops at its next frame.
 
+        Returns:
+            None.
         Raises:
             Nothing beyond what releasing the decoder raises.
         """
@@ -622,6 +626,16 @@ class VideoSource(FrameSource):
     Opening decodes up to frame ``start + 1``: a file that cannot be opened or has no frame raises
     :class:`~relvis_warp.errors.SourceError` here, and ``shape`` is the decoded frame's. OpenCV applies the
     container's rotation tag (``info()["rotation"]``); PyAV does not (a non-zero tag is warned about).
+
+    Raises:
+        SourceError: a missing file, a directory, a file no decoder can open, no decodable frame, ``start`` past
+            the end, a container with neither timestamps nor a frame rate.
+        ImportError: ``backend="pyav"`` without the ``av`` package.
+        ValueError: another backend, or bad ``start``/``stop``/``step``.
+        TypeError: ``path`` not a str / ``os.PathLike``, or a non-integer frame index.
+    Warns:
+        RelvisWarning: a rotation tag the pyav backend does not apply; while iterating, a stream that ends early
+            or timestamps repaired.
     """
 
     def __init__(self, path, backend: str = "opencv", *, start: int = 0, stop: int | None = None, step: int = 1):
@@ -736,6 +750,13 @@ class VideoSource(FrameSource):
         return d
 
     def close(self) -> None:
+        """Release every open reader (idempotent).
+
+        Returns:
+            None.
+        Raises:
+            Nothing beyond what releasing the decoder raises.
+        """
         super().close()
         self._pending = None
         for r in list(self._readers):
@@ -815,7 +836,15 @@ class ImageSequence(FrameSource):
         start, stop, step: the rows to yield, ``range(start, stop, step)``.
 
     Frames are ``(H, W, C)`` uint8 as the files hold them (``cv2.IMREAD_UNCHANGED``): gray -> C = 1, colour
-    -> C = 3 BGR, BGRA -> BGR. ``fps`` is the median row rate; ``frame_count`` the number of rows.
+    -> C = 3 BGR, BGRA -> BGR. ``fps`` is the median row rate; ``frame_count`` the number of rows. The CSV is read
+    by :func:`relvis_warp.io.table.read_table`.
+
+    Raises:
+        SourceError: no such path, no ``data.csv``, a CSV that cannot be read or lists no images, ``start`` past
+            the end, a selected image that is missing, a first image that cannot be decoded.
+        InputError: a CSV row without a file name, a timestamp that is not an integer in int64 or does not
+            increase (naming its line), a CSV that is not UTF-8 or malformed, non-8-bit images.
+        ValueError, TypeError: bad ``start``/``stop``/``step``.
     """
 
     _kind = "imread"
@@ -884,6 +913,13 @@ class MemorySource(FrameSource):
         timestamps_ns: ``T`` strictly increasing integers; default ``round(i * 1e9 / fps)``.
         fps: the nominal rate (also used for the default timestamps); None only with ``timestamps_ns``.
         start, stop, step: the frames to yield.
+
+    Raises:
+        SourceError: no frames.
+        InputError: frames that are not uint8, not ``(H, W[, C])`` with C in {1, 3}, or of different shapes;
+            timestamps of the wrong length, not integers or not strictly increasing.
+        ValueError: an ``fps`` that is not a positive number, or none without ``timestamps_ns``; bad
+            ``start``/``stop``/``step``.
     """
 
     _kind = "memory"
@@ -998,7 +1034,17 @@ def _describe_indices(indices: list[int]) -> str:
 
 
 class RetimedSource(FrameSource):
-    """A source whose timestamps come from a per-frame log; see :func:`with_frame_timestamps`."""
+    """A source whose timestamps come from a per-frame log; see :func:`with_frame_timestamps`.
+
+    Args:
+        source: the source whose frames are retimed.
+        frames: a frames CSV path or a ``(frame_numbers, timestamps_ns)`` pair.
+        reference: for a CSV, which instant of each frame.
+
+    Raises:
+        TypeError: ``source`` is not a FrameSource, or ``frames`` neither a path nor a pair.
+        InputError: a frame table that breaks the rules of :func:`with_frame_timestamps`.
+    """
 
     def __init__(self, source: FrameSource, frames, *, reference: str = "start"):
         super().__init__()
@@ -1064,6 +1110,13 @@ class RetimedSource(FrameSource):
         return d
 
     def close(self) -> None:
+        """Close this source and the inner one.
+
+        Returns:
+            None.
+        Raises:
+            Nothing beyond the inner source's ``close``.
+        """
         super().close()
         self._inner.close()
 
@@ -1083,5 +1136,12 @@ def with_frame_timestamps(source: FrameSource, frames, *, reference: str = "star
     Frames without an entry are dropped; when the stream has been read to its end, one
     :class:`~relvis_warp.errors.RelvisWarning` says how many and which. The result's ``frame_count`` is the
     number of container frames that have an entry (phone-walk: 633 of 635).
+
+    Returns:
+        A :class:`RetimedSource` (closing it closes ``source``).
+    Raises:
+        InputError: the CSV breaks :func:`~relvis_warp.io.sync.frame_timestamps_from_csv`'s rules, or the pair is
+            not two equal-length 1-D integer arrays with unique numbers >= 0 and timestamps increasing with them.
+        TypeError: ``source`` is not a FrameSource, or ``frames`` neither a path nor a pair.
     """
     return RetimedSource(source, frames, reference=reference)
