@@ -155,6 +155,27 @@ def test_imu_gap_longer_than_a_frame_is_flagged(tmp_path, rng):
     assert any("IMU gap" in w for w in s.warnings)
 
 
+def test_what_the_pipeline_reads_from_a_frame_source(tmp_path, rng):
+    """A FrameSource's info and its timestamps known before decoding are used; any other iterable is a plain stream
+    of (timestamp_ns, frame), whatever attributes it has."""
+    from relvis_warp.io import MemorySource, with_frame_timestamps
+
+    frames = np.stack([f for _, f in stream(rng, 6)])
+    src = with_frame_timestamps(MemorySource(frames), (np.arange(6), 5_000_000_000 + 33_333_333 * np.arange(6)))
+    cfg = dict(device="cpu", progress=False, plots=False)
+    imu = fake_imu(0, 10 * 33_333_333)  # on the container's clock, not the frames CSV's: no overlap
+    with pytest.raises(InputError, match="does not overlap"):  # found from timestamps_ns, before any frame
+        Pipeline(PipelineConfig(out=str(tmp_path / "a"), **cfg)).run(src, imu)
+    s = Pipeline(PipelineConfig(out=str(tmp_path / "b"), **cfg)).run(src)
+    assert s.source["kind"] == "RetimedSource(MemorySource)" and s.source["width"] == 48 and s.frames == 6
+
+    class Plain(list):
+        width, height, timestamps_ns, device_frames = 1, 1, np.zeros(0, np.int64), True
+
+    s = Pipeline(PipelineConfig(out=str(tmp_path / "c"), **cfg)).run(Plain(stream(rng, 3)))
+    assert s.source == {"kind": "Plain"} and s.frames == 3
+
+
 def test_features_and_correspondence_in_the_records(tmp_path):
     from relvis_warp.corners import fast
     from relvis_warp.io.synthetic import SyntheticScene

@@ -80,3 +80,24 @@ def test_example_script(tmp_path, capsys, device):
     assert (np.abs(ev[:, 1:]).max(axis=1) <= np.abs(ev[:, 0]) + 1e-12).all()
     with pytest.raises(SystemExit):
         mod.main(["--beta", "1.0", "--out", str(out)])
+
+
+def test_records_csv_read_back(tmp_path, monkeypatch):
+    """Without pyarrow a run's records are frames.csv (RecordWriter's fallback); the plots read them back through
+    relvis_warp.io.table: numbers as float64 (an absent value NaN), flags as bool, text as text."""
+    from relvis_warp.records import RecordWriter, columns
+
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow now raises ImportError
+    cols = columns(axes=["time"], channels=["gray"], imu=True, correspondence=True)
+    w = RecordWriter(str(tmp_path), cols, {})
+    assert not w.parquet
+    batch = {name: [0, 1] for name, *_ in cols}
+    batch.update(imu_in_range=[True, False], vp_found=[False, True], vp_x=[None, 12.5],
+                 vp_reason=["no earlier frame yet", None], lam_time=[0.25, float("nan")])
+    w.write(batch)
+    assert w.close() == "frames.csv" and w.rows_on_disk() == 2
+    got = plot._read_records(str(tmp_path))
+    assert list(got) == [c[0] for c in cols]
+    assert got["frame"].tolist() == [0.0, 1.0] and got["imu_in_range"].tolist() == [True, False]
+    assert got["vp_x"][1] == 12.5 and np.isnan(got["vp_x"][0]) and np.isnan(got["lam_time"][1])
+    assert got["vp_reason"].tolist() == ["no earlier frame yet", ""]
