@@ -24,10 +24,11 @@ Two engines give the same table, the same values and the same errors. With pyarr
 extra) a plain file (ASCII after the header line, no quote character, no NUL, ``\\r`` only in ``\\r\\n``, no
 blank line between rows, no line past the csv module's field limit) is parsed by pyarrow's multithreaded CSV
 reader into text columns, and a column whose every cell has the plain form of a number (``-12``, ``1.5e-3``,
-``nan``, ``inf``) is converted by pyarrow: the values Python's ``float`` / ``int`` / ``decimal`` give, bit for bit.
-Anything else takes the exact path: the whole file through the ``csv`` module (``Table.engine == "python"``), or
-one column through Python's conversions, which locate a bad cell. A 100k-row, 7-column IMU log reads in about
-0.05 s with pyarrow and 0.5 s without.
+``nan``, ``inf``; times: decimals with at most the unit's digits after the point) is converted by pyarrow: the
+values Python's ``float`` / ``int`` / ``decimal`` give, bit for bit (both round correctly; the forms pyarrow takes
+and Python does not, ``0x1f`` and ``nan(...)``, are sent to Python). Anything else takes the exact path: the whole
+file through the ``csv`` module (``Table.engine == "python"``), or one column through Python's conversions, which
+locate a bad cell. A 100k-row, 7-column IMU log is read and converted in about 0.1 s with pyarrow, 0.6 s without.
 """
 
 from __future__ import annotations
