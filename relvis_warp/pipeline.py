@@ -215,7 +215,7 @@ class Pipeline:
         for g in self.config.maps:
             if g == "time":
                 axes.append("time")
-            elif imu is not None and getattr(imu, g, None) is not None:
+            elif imu is not None and getattr(imu, g) is not None:  # an ImuLog's gyro, accel or mag
                 axes.extend(GROUPS[g])
         return axes
 
@@ -319,7 +319,7 @@ class Pipeline:
             limit = cfg.max_frames if cfg.max_frames is not None else len(known)
             align(np.asarray(known)[:limit], imu, shift_ns=cfg.shift_ns, axes=imu_axes)
         if imu is not None:
-            s.imu = dict(getattr(imu, "provenance", {}) or {})
+            s.imu = dict(imu.provenance)
             s.imu.setdefault("samples", int(len(imu.t_ns)))
         if cfg.k > 1 and s.source.get("width") and s.source.get("height"):
             shape = (int(s.source["height"]), int(s.source["width"]), int(s.source.get("channels") or 3))
