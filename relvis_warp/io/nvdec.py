@@ -52,8 +52,7 @@ import warp as wp
 from .._arrays import get_device, init
 from ..color import CHROMA, ORDERS, Nv12Params, launch_nv12, matrix_name, nv12_to_bgr
 from ..errors import RelvisError, SourceError, warn
-from . import video as _video
-from .video import FrameSource
+from .video import FrameSource, VideoSource, opencv_metadata
 
 __all__ = ["EXTRA", "NvdecSource", "NvdecUnavailable", "NvdecUnsupported", "available", "nv12_to_bgr",
            "pynvvideocodec", "use_nvdec"]
@@ -66,13 +65,27 @@ COLOR_POLICIES = ("opencv", "stream")
 
 
 class NvdecUnavailable(RelvisError, ImportError):
-    """PyNvVideoCodec is not installed or cannot be loaded (no NVIDIA driver with NVDEC); names the extra."""
+    """PyNvVideoCodec is not installed or cannot be loaded (no NVIDIA driver with NVDEC); names the extra.
+
+    Args:
+        *args: the message (as for ``ImportError``).
+
+    Raises:
+        Nothing beyond ``ImportError``'s constructor.
+    """
 
 
 class NvdecUnsupported(SourceError):
     """NVDEC (or this source) cannot decode the file: an unsupported codec, bit depth or chroma format.
 
-    ``open_source(..., backend="nvdec" | "auto")`` falls back to OpenCV on it; ``NvdecSource`` itself raises it."""
+    ``open_source(..., backend="nvdec" | "auto")`` falls back to OpenCV on it; ``NvdecSource`` itself raises it.
+
+    Args:
+        problem, path, line, column, value: as for :class:`~relvis_warp.errors.InputError`.
+
+    Raises:
+        TypeError: as :class:`~relvis_warp.errors.InputError`.
+    """
 
 
 def _one_line(e: BaseException) -> str:
@@ -81,7 +94,14 @@ def _one_line(e: BaseException) -> str:
 
 
 def pynvvideocodec():
-    """The ``PyNvVideoCodec`` module, or :class:`NvdecUnavailable` with the reason and the extra to install."""
+    """The ``PyNvVideoCodec`` module, imported.
+
+    Returns:
+        The module.
+    Raises:
+        NvdecUnavailable: it is not installed, or cannot load the driver's NVDEC libraries (the reason and the
+            extra to install in the message).
+    """
     try:
         import PyNvVideoCodec as nvc
     except ImportError as e:
@@ -93,7 +113,13 @@ def pynvvideocodec():
 
 
 def available() -> bool:
-    """Whether PyNvVideoCodec can be imported here (and so ``backend="nvdec"`` can be tried)."""
+    """Whether PyNvVideoCodec can be imported here (and so ``backend="nvdec"`` can be tried).
+
+    Returns:
+        True where :func:`pynvvideocodec` succeeds.
+    Raises:
+        Nothing beyond the import itself (its failures give False).
+    """
     try:
         pynvvideocodec()
     except NvdecUnavailable:
@@ -103,7 +129,15 @@ def available() -> bool:
 
 def use_nvdec(device) -> bool:
     """``backend="auto"``'s choice: NVDEC when ``device`` (None: the default device) is CUDA and PyNvVideoCodec
-    imports."""
+    imports.
+
+    Args:
+        device: a Warp device or its name, or None (any CUDA device present).
+    Returns:
+        Whether to decode with NVDEC (an unknown device name: False).
+    Raises:
+        Nothing beyond Warp's initialisation.
+    """
     init()
     if device is None:
         cuda = wp.is_cuda_available()
@@ -404,7 +438,7 @@ class _NvdecReader:
         self.demux = None
 
 
-class NvdecSource(_video.VideoSource):
+class NvdecSource(VideoSource):
     """A video file decoded by NVDEC through PyNvVideoCodec; frames are ``(H, W, 3)`` uint8 ``wp.array`` s on the
     CUDA device (see the module docstring for colour, buffering and stream rules).
 
@@ -427,6 +461,17 @@ class NvdecSource(_video.VideoSource):
     decode raises :class:`NvdecUnsupported` here (``open_source`` then falls back to OpenCV), one that cannot be
     read at all :class:`~relvis_warp.errors.SourceError`, and ``shape`` is the decoded frame's. Without
     PyNvVideoCodec: :class:`NvdecUnavailable`. A CPU ``device``: ``ValueError``.
+
+    Raises:
+        NvdecUnsupported: a codec, bit depth or chroma format NVDEC (or this source) cannot decode, or no frame
+            decoded.
+        SourceError: a missing file, a directory, a file PyNvVideoCodec cannot open, ``start`` past the end.
+        NvdecUnavailable: PyNvVideoCodec missing or unloadable.
+        ValueError: a CPU device, an unknown ``order``/``chroma``/``color``/``rotate``/matrix, ``ring`` < 2, bad
+            ``start``/``stop``/``step``.
+        TypeError: ``full_range`` neither a bool nor None.
+    Warns:
+        RelvisWarning: a rotation tag left unapplied (``rotate="none"``); while iterating, as VideoSource.
     """
 
     _kind = "nvdec"
@@ -472,7 +517,7 @@ class NvdecSource(_video.VideoSource):
         self._dec_stream = wp.Stream(dev) if dev.is_cuda else None
         self._color: tuple[str, bool, str] | None = None
         self._params: dict[tuple[int, int], Nv12Params] = {}
-        self._probe = self._opencv_meta()
+        self._probe = opencv_metadata(self._path)  # OpenCV opens the file; no frame is decoded
         self._rotation = self._rotation_to_apply()
         self._readers: list = []
         self._ts_mode: str | None = None
@@ -489,16 +534,6 @@ class NvdecSource(_video.VideoSource):
     def _new_reader(self) -> _NvdecReader:
         return _NvdecReader(self)
 
-    def _opencv_meta(self) -> dict:
-        """The container metadata as the OpenCV backend reports it (OpenCV opens the file; no frame is decoded)."""
-        try:
-            r = _video._CvReader(self._path)
-        except SourceError:
-            return {}
-        try:
-            return r.meta()
-        finally:
-            r.close()
 
     def _rotation_to_apply(self) -> int:
         if self._rotate_policy == "none" or not self._probe.get("rotation_applied"):

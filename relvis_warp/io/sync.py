@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, warn
-from .imu import ImuLog, _find_columns, _parse_time, _read_table, expand_axes
+from .imu import ImuLog, expand_axes
+from .table import Table, read_table
 
 __all__ = ["FRAME_REFERENCES", "Alignment", "StreamAligner", "align", "frame_timestamps_from_csv"]
 
@@ -45,7 +46,9 @@ __all__ = ["FRAME_REFERENCES", "Alignment", "StreamAligner", "align", "frame_tim
 class Alignment:
     """Frames matched to IMU samples; every per-frame array has the frames' length N. See the module docstring.
 
-    Attributes:
+    Made by :func:`align`; the constructor's arguments are the attributes of the same names.
+
+    Args:
         frame_t_ns: ``(N,)`` int64 frame times on the camera clock, as given.
         imu_t_ns: ``(N,)`` int64 the same instants on the IMU clock, ``frame_t_ns + shift_ns``.
         shift_ns: the clock offset used (``t_imu = t_cam + shift``).
@@ -56,6 +59,9 @@ class Alignment:
         largest_gap_ns: ``(N,)`` int64, the longest IMU sample interval overlapping the frame's interval.
         max_gap_ns: the threshold ``gap`` uses.
         gap: ``(N,)`` bool, ``largest_gap_ns > max_gap_ns``.
+
+    Raises:
+        Nothing beyond the dataclass constructor (the arrays are taken as given).
     """
 
     frame_t_ns: np.ndarray
@@ -84,7 +90,15 @@ class Alignment:
         return self.in_range & ~self.gap
 
     def interval(self, n: int) -> slice:
-        """The slice of IMU sample indices in frame n's interval ``[t_{n-1}, t_n)``."""
+        """The IMU samples in frame n's interval ``[t_{n-1}, t_n)``.
+
+        Args:
+            n: the frame index.
+        Returns:
+            The slice of IMU sample indices (empty for frame 0).
+        Raises:
+            IndexError: no frame ``n``.
+        """
         return slice(int(self.start[n]), int(self.stop[n]))
 
     @property
@@ -258,12 +272,27 @@ class StreamAligner:
         self.t0_ns, self.t1_ns = int(self._t[0]), int(self._t[-1])
 
     def reset(self) -> None:
-        """Start a new stream (the next frame is a first frame)."""
+        """Start a new stream (the next frame is a first frame).
+
+        Returns:
+            None.
+        Raises:
+            Nothing beyond attribute assignment.
+        """
         self._prev = None
 
     def __call__(self, t_cam_ns: int) -> tuple[np.ndarray, bool, int, bool]:
-        """Match the next frame (camera-clock ns, later than the last): ``(values (A,), in_range, samples in
-        [t_{n-1}, t_n), gap)``; values are NaN outside the log's range."""
+        """Match the next frame of the stream.
+
+        Args:
+            t_cam_ns: the frame's time in integer ns on the camera clock, later than the frame before.
+        Returns:
+            ``(values, in_range, samples, gap)``: ``(A,)`` float64 axes interpolated at the frame's IMU time (NaN
+            outside the log's range), whether that time lies in the log's range, the number of IMU samples in
+            ``[t_{n-1}, t_n)``, and whether an IMU gap longer than the threshold overlaps the interval.
+        Raises:
+            InputError: a time not later than the previous frame's.
+        """
         tq = int(t_cam_ns) + self.shift_ns
         if self._prev is not None and tq <= self._prev:
             raise InputError(f"frame times must strictly increase: {tq - self.shift_ns} ns after "
@@ -281,12 +310,12 @@ FRAME_REFERENCES = ("start", "exposure_mid", "frame_mid")
 """Which instant of a frame :func:`frame_timestamps_from_csv` returns (see there)."""
 
 
-def _frame_numbers(table, i: int) -> np.ndarray:
+def _frame_numbers(table: Table, i: int) -> np.ndarray:
     """Column ``i`` as int64 frame numbers: whole numbers >= 0 written as integers, else an InputError at the cell
     (read as a time, ``1.5`` would be rounded to frame 2)."""
-    out = np.empty(len(table.rows), dtype=np.int64)
-    for j, row in enumerate(table.rows):
-        text = row[i].strip()
+    out = np.empty(len(table), dtype=np.int64)
+    for j, cell in enumerate(table.column(i)):
+        text = cell.strip()
         try:
             v = int(text) if text.isascii() else None  # int() also reads '١٢' and '1_2'
         except ValueError:
@@ -299,7 +328,7 @@ def _frame_numbers(table, i: int) -> np.ndarray:
             else:
                 problem = "not a frame number (a whole number >= 0)"
             raise InputError(problem, path=table.path, line=int(table.lines[j]), column=table.header[i],
-                             value=row[i])
+                             value=cell)
         out[j] = v
     return out
 
@@ -317,6 +346,9 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
             ``"exposure_mid"`` adds ``exposure_ns / 2`` (the middle of the first row's exposure);
             ``"frame_mid"`` adds ``(exposure_ns + readout_ns) / 2`` (the middle of the middle row's exposure
             under a rolling shutter), the instant that best represents the whole frame.
+    Returns:
+        ``(frame_number, timestamp_ns)``: two ``(F,)`` int64 arrays in file order (a host-side table, not a kernel
+        result).
     Raises:
         InputError: unreadable file, missing columns, non-numeric or empty cells, a frame number that is not a
             whole number >= 0, a time outside int64 nanoseconds, timestamps not strictly increasing or frame
@@ -324,20 +356,20 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
     """
     if reference not in FRAME_REFERENCES:
         raise InputError(f"unknown frame time reference {reference!r}; expected one of {', '.join(FRAME_REFERENCES)}")
-    table = _read_table(path)
+    table = read_table(path)
     wanted = {"t": "timestamp_ns", "n": "frame_number"}
     if reference != "start":
         wanted["exposure"] = "exposure_ns"
     if reference == "frame_mid":
         wanted["readout"] = "readout_ns"
-    cols = _find_columns(table, wanted)
+    cols = table.find_columns(wanted)
 
     def ints(key):
-        v, ok = _parse_time(table, cols[key], "ns")
+        v, ok = table.times(cols[key], "ns")
         if not ok.all():
             j = int(np.flatnonzero(~ok)[0])
             raise InputError("missing or non-finite value", path=table.path, line=int(table.lines[j]),
-                             column=wanted[key], value=table.rows[j][cols[key]])
+                             column=wanted[key], value=table.cell(j, cols[key]))
         return v
 
     def plus(t, offset, key):
@@ -347,7 +379,7 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
         if over.size:
             j = int(over[0])
             raise InputError(f"timestamp plus {key} is out of the int64 nanosecond range", path=table.path,
-                             line=int(table.lines[j]), column=wanted[key], value=table.rows[j][cols[key]])
+                             line=int(table.lines[j]), column=wanted[key], value=table.cell(j, cols[key]))
         return t + offset
 
     t = ints("t")
@@ -361,13 +393,13 @@ def frame_timestamps_from_csv(path, *, reference: str = "start") -> tuple[np.nda
         j = int(bad[0]) + 1
         raise InputError(f"frame timestamps must be strictly increasing; {bad.size} steps are not "
                          f"({t[j - 1]} -> {t[j]}, reference {reference!r})", path=table.path,
-                         line=int(table.lines[j]), column="timestamp_ns", value=table.rows[j][cols["t"]])
+                         line=int(table.lines[j]), column="timestamp_ns", value=table.cell(j, cols["t"]))
     order = np.argsort(num, kind="stable")
     rep = np.flatnonzero(num[order][1:] == num[order][:-1])
     if rep.size:
         j = int(max(order[rep[0]], order[rep[0] + 1]))
         raise InputError(f"frame number repeats ({rep.size} repeats)", path=table.path,
-                         line=int(table.lines[j]), column="frame_number", value=table.rows[j][cols["n"]])
+                         line=int(table.lines[j]), column="frame_number", value=table.cell(j, cols["n"]))
     if table.truncated:
         warn(f"{table.path}: the last line is cut off ({len(table.header)} fields expected); dropped it")
     return num, t
