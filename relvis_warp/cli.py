@@ -158,13 +158,8 @@ def _run(a) -> int:
 def _info(a) -> int:
     from .io import open_source
 
-    src = open_source(a.video)
-    try:
+    with open_source(a.video) as src:
         print(json.dumps(src.info(), indent=2, default=str))
-    finally:
-        close = getattr(src, "close", None)
-        if close:
-            close()
     return EXIT_OK
 
 

@@ -173,8 +173,11 @@ def test_no_import_cycle():
                                         and n.rpartition(".")[2] not in ("registry", "common", "swar")))
 def test_kernel_modules_register_one_way(name):
     tree = ast.parse(MODULES[name].read_text())
-    top_kernels = [n.name for n in tree.body if isinstance(n, ast.FunctionDef)
-                   and any("kernel" in ast.unparse(d) for d in n.decorator_list)]
+    def is_kernel(d):  # @wp.kernel or @wp.kernel(...)
+        return ast.unparse(d.func if isinstance(d, ast.Call) else d).endswith("kernel")
+
+    top_kernels = [n.name for n in tree.body
+                   if isinstance(n, ast.FunctionDef) and any(map(is_kernel, n.decorator_list))]
     tables = [n for n in tree.body if isinstance(n, ast.Assign) and any(
         isinstance(t, ast.Name) and t.id == "KERNELS" for t in n.targets)]
     assert top_kernels == [], "module-level @wp.kernel: register it in _build"
@@ -191,7 +194,8 @@ def test_no_attribute_shadows_a_submodule(package):
         assert getattr(pkg, info.name) is sub, f"{package}.{info.name} is not the submodule"
 
 
-PUBLIC = sorted(n for n in MODULES if not _has_private_part(n) and not n.startswith("relvis_warp.kernels"))
+PUBLIC = sorted(n for n in MODULES if not _has_private_part(n) and not n.startswith("relvis_warp.kernels")
+                and not n.endswith(".__main__"))
 
 
 def _returns_value(fn) -> tuple[bool, bool]:
@@ -250,7 +254,7 @@ def _class_problems(cls) -> dict[str, list[str]]:
     for attr, value in cls.__dict__.items():
         if attr.startswith("_") or not inspect.isfunction(value):
             continue
-        got = _missing(value, value.__doc__, method=True)
+        got = _missing(value, inspect.getdoc(getattr(cls, attr)), method=True)  # an override may inherit its doc
         if got:
             problems[f"{cls.__name__}.{attr}"] = got
     return problems
