@@ -8,6 +8,10 @@
   probe) that every row's ``pct_of_ceiling`` refers to.
 - :func:`host_time`: host time per call of a loop of calls (the per-frame overhead rows).
 - :func:`rounds`: contenders timed round-robin in one process, for the CPU comparisons in ``benchmarks/``.
+- the timers everything above is built on, public for the GPU scripts in ``benchmarks/gpu/``: :func:`wall_time`
+  (``perf_counter``), :func:`device_time` (CUDA events on the device's Warp stream; ``perf_counter`` and a sync on
+  the CPU), :func:`torch_time` (torch CUDA events), :func:`graph_of` (a CUDA-graph replay of a function),
+  :func:`copy_step` (device-to-device copies, the ceiling's work) and :func:`round_robin` (samplers in turn).
 
 How it times: compilation and warm-up (one call per ring input, at least) happen before any timed region. On the
 CPU ``time.perf_counter`` around each call (Warp CPU launches run synchronously). On CUDA, CUDA events on the
@@ -31,8 +35,8 @@ from ..parallel import cpu_threads
 from .machine import cpu_count
 from .report import COLUMNS, mib
 
-__all__ = ["Baseline", "Context", "Spec", "bytes_copy", "bytes_upload", "ceilings", "host_time", "measure", "rounds",
-           "row", "stats"]
+__all__ = ["Baseline", "Context", "Spec", "bytes_copy", "bytes_upload", "ceilings", "copy_step", "device_time",
+           "graph_of", "host_time", "measure", "round_robin", "rounds", "row", "stats", "torch_time", "wall_time"]
 
 
 def bytes_copy(nbytes: int) -> int:
@@ -247,17 +251,193 @@ class Spec:
     note: str | None = None
 
 
-def _events(ctx: Context, fn: Callable[[], None], per: int) -> list[float]:
-    """CUDA events on the device's Warp stream around ``fn`` (``per`` calls), ``ctx.repeats`` times: s per call."""
-    stream = wp.get_stream(ctx.device)
-    start, end = wp.Event(ctx.device, enable_timing=True), wp.Event(ctx.device, enable_timing=True)
-    out = []
-    for _ in range(ctx.repeats):
-        stream.record_event(start)
+# -- the timers ---------------------------------------------------------------------------------------------------
+
+
+def wall_time(fn: Callable[[], object], reps: int = 1, sync: Callable[[], None] | None = None) -> float:
+    """Host wall time per call of ``reps`` calls of ``fn`` in a row (``time.perf_counter``).
+
+    Args:
+        fn: ``fn()``, one call.
+        reps: calls in the timed region (at least 1).
+        sync: called once before the timed region (untimed) and once after the calls, inside it (e.g. a device
+            sync, so that queued work counts); None: nothing.
+
+    Returns:
+        Seconds per call.
+
+    Raises:
+        ValueError: ``reps`` is less than 1.
+        Exception: whatever ``fn`` or ``sync`` raises.
+    """
+    if reps < 1:
+        raise ValueError(f"reps: expected at least 1 call, got {reps}")
+    if sync is not None:
+        sync()
+    t = time.perf_counter()
+    for _ in range(reps):
         fn()
-        stream.record_event(end)
-        out.append(wp.get_event_elapsed_time(start, end) * 1e-3 / per)
-    return out
+    if sync is not None:
+        sync()
+    return (time.perf_counter() - t) / reps
+
+
+def device_time(device, fn: Callable[[], object], reps: int = 1, sync: bool = True) -> float:
+    """Device time per call of ``reps`` calls of ``fn`` in a row.
+
+    On CUDA, two CUDA events recorded on the device's Warp stream (``wp.get_stream(device)``) around the calls, read
+    with ``wp.get_event_elapsed_time`` (which waits for the end event); on the CPU, :func:`wall_time` with
+    ``wp.synchronize_device`` as its sync (Warp CPU launches run synchronously).
+
+    Args:
+        device: the ``wp.Device`` (or its name) whose work ``fn`` queues.
+        fn: ``fn()``, one call (plain launches, or one :func:`graph_of` replay).
+        reps: calls between the events (at least 1).
+        sync: on CUDA, wait for the device's earlier work before recording the start event (the calls then start on
+            an idle device and the host's launch rate can show); False records it behind the queued work, so
+            back-to-back samples measure the device's execution only. The CPU always synchronises.
+
+    Returns:
+        Seconds per call.
+
+    Raises:
+        ValueError: ``reps`` is less than 1.
+        RuntimeError: Warp reports a CUDA error.
+        Exception: whatever ``fn`` raises.
+    """
+    if reps < 1:
+        raise ValueError(f"reps: expected at least 1 call, got {reps}")
+    device = wp.get_device(device)
+    if not device.is_cuda:
+        return wall_time(fn, reps, lambda: wp.synchronize_device(device))
+    if sync:
+        wp.synchronize_device(device)
+    stream = wp.get_stream(device)
+    start, end = wp.Event(device, enable_timing=True), wp.Event(device, enable_timing=True)
+    stream.record_event(start)
+    for _ in range(reps):
+        fn()
+    stream.record_event(end)
+    return wp.get_event_elapsed_time(start, end) * 1e-3 / reps
+
+
+def torch_time(torch, fn: Callable[[], object], reps: int = 1, sync: bool = True) -> float:
+    """PyTorch CUDA time per call of ``reps`` eager calls of ``fn``: torch CUDA events on torch's current stream.
+
+    Args:
+        torch: the ``torch`` module (with CUDA); the caller selects the device (``torch.cuda.device``).
+        fn: ``fn()``, one call.
+        reps: calls between the events (at least 1).
+        sync: ``torch.cuda.synchronize()`` before recording the start event (see :func:`device_time`).
+
+    Returns:
+        Seconds per call.
+
+    Raises:
+        ValueError: ``reps`` is less than 1.
+        Exception: whatever ``fn`` or torch raises.
+    """
+    if reps < 1:
+        raise ValueError(f"reps: expected at least 1 call, got {reps}")
+    if sync:
+        torch.cuda.synchronize()
+    start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+    start.record()
+    for _ in range(reps):
+        fn()
+    end.record()
+    end.synchronize()
+    return start.elapsed_time(end) * 1e-3 / reps
+
+
+def graph_of(device, fn: Callable[[], object]) -> Callable[[], None]:
+    """A CUDA graph of one call of ``fn``, and the function that replays it.
+
+    ``fn`` must have run once before (its modules loaded, its buffers allocated): the capture loads no module
+    (``wp.ScopedCapture(force_module_load=False)``). Everything the graph reads or writes must stay alive while the
+    replay function does; the replay function holds the graph.
+
+    Args:
+        device: the ``wp.Device`` (or its name) ``fn`` launches on.
+        fn: ``fn()``: the launches to capture (no host synchronisation, no allocation).
+
+    Returns:
+        On CUDA ``replay()``, which launches the graph (``wp.capture_launch``) without waiting for it; on the CPU
+        ``fn`` itself (there are no graphs: a dry run times the plain calls).
+
+    Raises:
+        RuntimeError: Warp cannot capture ``fn`` (e.g. it synchronises or loads a module).
+        Exception: whatever ``fn`` raises during the capture.
+    """
+    device = wp.get_device(device)
+    if not device.is_cuda:
+        return fn
+    with wp.ScopedCapture(device=device, force_module_load=False) as cap:
+        fn()
+    graph = cap.graph
+
+    def replay() -> None:
+        wp.capture_launch(graph)
+
+    return replay
+
+
+def copy_step(device, nbytes: int, pairs: int = 1) -> Callable[[], None]:
+    """Device-to-device copies: ``pairs`` pairs of zeroed uint8 buffers of ``nbytes``, each copied (``wp.copy``) in
+    turn per call; distinct pairs keep a small copy from sitting in the cache between calls.
+
+    Args:
+        device: the ``wp.Device`` (or its name).
+        nbytes: bytes of each buffer (at least 1 is allocated).
+        pairs: buffer pairs (at least 1).
+
+    Returns:
+        ``step()``: one call copies every pair once (it holds the buffers; drop it to free them).
+
+    Raises:
+        ValueError: ``pairs`` is less than 1.
+        RuntimeError: Warp cannot allocate the buffers.
+    """
+    if pairs < 1:
+        raise ValueError(f"pairs: expected at least 1 pair of buffers, got {pairs}")
+    src = [wp.zeros(max(int(nbytes), 1), dtype=wp.uint8, device=device) for _ in range(pairs)]
+    dst = [wp.zeros_like(a) for a in src]
+
+    def step() -> None:
+        for a, b in zip(src, dst, strict=True):
+            wp.copy(b, a)
+
+    return step
+
+
+def round_robin(samplers: dict, n: int) -> dict:
+    """Samplers taken round-robin: each once per round, round after round, in dict order; the median of each.
+
+    Args:
+        samplers: ``{key: sample}``, ``sample()`` one timed sample in seconds (e.g. a :func:`device_time` call).
+        n: rounds (at least 1).
+
+    Returns:
+        ``{key: median seconds}`` over the rounds.
+
+    Raises:
+        ValueError: ``n`` is less than 1.
+        Exception: whatever a sampler raises.
+    """
+    if n < 1:
+        raise ValueError(f"n: expected at least 1 round, got {n}")
+    out = {k: [] for k in samplers}
+    for _ in range(n):
+        for k, sample in samplers.items():
+            out[k].append(sample())
+    return {k: float(np.median(v)) for k, v in out.items()}
+
+
+# -- the measurements ---------------------------------------------------------------------------------------------
+
+def _events(ctx: Context, fn: Callable[[], None], per: int) -> list[float]:
+    """:func:`device_time` of one call of ``fn`` (``per`` calls), back to back, ``ctx.repeats`` times: s per call."""
+    return [device_time(ctx.device, fn, 1, sync=False) / per for _ in range(ctx.repeats)]
 
 
 def _batch(ctx: Context, t1: float, ring: int) -> int:
@@ -275,50 +455,35 @@ def _time_steps(ctx: Context, step: Callable[[int], None], ring: int,
         step(i)
     ctx.sync()
     j = [0]
+
+    def one():
+        step(j[0])
+        j[0] += 1
+
     if not ctx.cuda:
-        out = []
-        for _ in range(ctx.repeats):
-            i = j[0]
-            t = time.perf_counter()
-            step(i)
-            wp.synchronize_device(ctx.device)
-            out.append(time.perf_counter() - t)
-            j[0] = i + 1
-        return out, 1, "perf_counter"
+        return [device_time(ctx.device, one) for _ in range(ctx.repeats)], 1, "perf_counter"
     # one synchronised plain call sizes the batch
-    t = time.perf_counter()
-    step(0)
-    ctx.sync()
-    b = _batch(ctx, time.perf_counter() - t, ring)
+    b = _batch(ctx, wall_time(lambda: step(0), 1, ctx.sync), ring)
     if graph_ok and ctx.graphs:
-        with wp.ScopedCapture(device=ctx.device, force_module_load=False) as cap:
+
+        def calls():
             for i in range(b):
                 step(i)
-        graph = cap.graph
-        wp.capture_launch(graph)
+
+        replay = graph_of(ctx.device, calls)
+        replay()
         ctx.sync()
-        out = _events(ctx, lambda: wp.capture_launch(graph), b)
-        del graph
+        out = _events(ctx, replay, b)
+        del replay
         return out, b, f"events, graph x{b}"
-
-    def plain():
-        for _ in range(b):
-            step(j[0])
-            j[0] += 1
-
-    return _events(ctx, plain, b), b, f"events, {b} plain"
+    return [device_time(ctx.device, one, b, sync=False) for _ in range(ctx.repeats)], b, f"events, {b} plain"
 
 
 def _time_host(ctx: Context, step: Callable[[int], object], ring: int) -> list[float]:
     """A host (NumPy / OpenCV) call: warm-up over the ring, then perf_counter around each call."""
     for i in range(max(ring, ctx.warmup)):
         step(i)
-    out = []
-    for r in range(ctx.repeats):
-        t = time.perf_counter()
-        step(r)
-        out.append(time.perf_counter() - t)
-    return out
+    return [wall_time(lambda r=r: step(r)) for r in range(ctx.repeats)]
 
 
 def _time_torch(ctx: Context, step: Callable[[int], object], ring: int) -> tuple[list[float], int]:
@@ -327,21 +492,14 @@ def _time_torch(ctx: Context, step: Callable[[int], object], ring: int) -> tuple
     with torch.cuda.device(ctx.device.ordinal):
         for i in range(max(ring, ctx.warmup)):
             step(i)
-        torch.cuda.synchronize()
-        t = time.perf_counter()
-        step(0)
-        torch.cuda.synchronize()
-        b = _batch(ctx, time.perf_counter() - t, ring)
-        start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
-        out, j = [], 0
-        for _ in range(ctx.repeats):
-            start.record()
-            for _ in range(b):
-                step(j)
-                j += 1
-            end.record()
-            end.synchronize()
-            out.append(start.elapsed_time(end) * 1e-3 / b)
+        b = _batch(ctx, wall_time(lambda: step(0), 1, torch.cuda.synchronize), ring)
+        j = [0]
+
+        def one():
+            step(j[0])
+            j[0] += 1
+
+        out = [torch_time(torch, one, b, sync=False) for _ in range(ctx.repeats)]
     return out, b
 
 
@@ -362,13 +520,15 @@ def host_time(ctx: Context, call: Callable[[int], object], per: int) -> list[flo
     """
     if per < 1:
         raise ValueError(f"per: expected at least 1 call per sample, got {per}")
+
+    def calls():
+        for i in range(per):
+            call(i)
+
     out = []
     for _ in range(ctx.repeats):
         ctx.sync()
-        t = time.perf_counter()
-        for i in range(per):
-            call(i)
-        out.append((time.perf_counter() - t) / per)
+        out.append(wall_time(calls) / per)
         ctx.sync()
     return out
 
@@ -463,23 +623,17 @@ def ceilings(ctx: Context) -> None:
     """
     dev = ctx.device
     d2d = (64 << 20 if ctx.quick else 256 << 20) if ctx.cuda else (32 << 20 if ctx.quick else 64 << 20)
-    src = wp.zeros(d2d, dtype=wp.uint8, device=dev)
-    dst = wp.zeros(d2d, dtype=wp.uint8, device=dev)
+    copy = copy_step(dev, d2d)
     name = f"d2d copy {mib(d2d)} (wp.copy)"
     copies = 5 if ctx.quick else 10
     for _ in range(ctx.warmup):
-        wp.copy(dst, src)
+        copy()
     ctx.sync()
     if ctx.cuda:
-
-        def run():
-            for _ in range(copies):
-                wp.copy(dst, src)
-
-        samples, batch, timing = _events(ctx, run, copies), copies, f"events, {copies} plain"
-        threads = "CUDA"
+        samples = [device_time(dev, copy, copies, sync=False) for _ in range(ctx.repeats)]
+        batch, timing, threads = copies, f"events, {copies} plain", "CUDA"
     else:
-        samples, batch, timing = _time_host(ctx, lambda i: wp.copy(dst, src), 1), 1, "perf_counter"
+        samples, batch, timing = _time_host(ctx, lambda i: copy(), 1), 1, "perf_counter"
         threads = "single-threaded (memcpy)"
     st = stats(samples)
     ctx.ceiling, ctx.ceiling_gbps = name, bytes_copy(d2d) / st["seconds"] / 1e9
@@ -487,7 +641,7 @@ def ceilings(ctx: Context) -> None:
                  **st, batch=batch, timing=timing, ring=1, working_set_bytes=2 * d2d,
                  exceeds_cache=None if ctx.cache is None else 2 * d2d > ctx.cache, bytes=bytes_copy(d2d),
                  threads=threads, note="the ceiling that pct_of_ceiling compares with"))
-    src = dst = None  # free the buffers before the uploads
+    copy = None  # free the buffers before the uploads
 
     if ctx.cuda:
         h2d = 16 << 20 if ctx.quick else 64 << 20
@@ -554,7 +708,8 @@ def rounds(contenders: dict, n: int = 31, sync: Callable[[], None] | None = None
     Args:
         contenders: ``{key: fn}``, ``fn()`` one call.
         n: rounds (at least 1).
-        sync: called after each timed call, inside the timed region (e.g. a device sync); None: nothing.
+        sync: called after each timed call, inside the timed region (e.g. a device sync), and before it, outside;
+            None: nothing.
         check: called once after the warm-up; it raises when an output is wrong.
 
     Returns:
@@ -572,12 +727,4 @@ def rounds(contenders: dict, n: int = 31, sync: Callable[[], None] | None = None
         sync()
     if check:
         check()
-    samples = {k: [] for k in contenders}
-    for _ in range(n):
-        for k, f in contenders.items():
-            t0 = time.perf_counter()
-            f()
-            if sync:
-                sync()
-            samples[k].append(time.perf_counter() - t0)
-    return {k: float(np.median(s)) for k, s in samples.items()}
+    return round_robin({k: (lambda f=f: wall_time(f, 1, sync)) for k, f in contenders.items()}, n)
