@@ -26,14 +26,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 
 import numpy as np
 import warp as wp
-from relvis_warp.kernels.lorentz import KERNELS
 
 import relvis_warp as rv
 from relvis_warp import launch_plan
+from relvis_warp.bench.harness import device_time, graph_of
+from relvis_warp.kernels.lorentz import KERNELS
 
 BETA = (0.3, -0.4, 0.5)
 ANGLES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
@@ -43,39 +43,20 @@ def _time(step, device, batch: int, repeats: int) -> float:
     """Seconds per call: CUDA-graph replays of ``batch`` calls between events (perf_counter on the CPU)."""
     step()  # loads the modules and allocates outside the capture
     wp.synchronize_device(device)
-    samples = []
+
+    def calls():
+        for _ in range(batch):
+            step()
+
+    replay = calls
     if device.is_cuda:
         try:
-            with wp.ScopedCapture(device=device, force_module_load=False) as cap:
-                for _ in range(batch):
-                    step()
-            graph = cap.graph
-
-            def replay():
-                wp.capture_launch(graph)
+            replay = graph_of(device, calls)
         except Exception as e:  # a step that cannot be captured: events around plain calls instead
             print(f"  (not capturable, timing plain calls: {type(e).__name__}: {e})")
-
-            def replay():
-                for _ in range(batch):
-                    step()
         replay()
         wp.synchronize_device(device)
-        e0 = wp.Event(device, enable_timing=True)
-        e1 = wp.Event(device, enable_timing=True)
-        for _ in range(repeats):
-            wp.record_event(e0)
-            replay()
-            wp.record_event(e1)
-            samples.append(wp.get_event_elapsed_time(e0, e1) / 1e3 / batch)
-    else:
-        for _ in range(repeats):
-            t = time.perf_counter()
-            for _ in range(batch):
-                step()
-            wp.synchronize_device(device)
-            samples.append((time.perf_counter() - t) / batch)
-    return statistics.median(samples)
+    return statistics.median(device_time(device, replay, sync=False) / batch for _ in range(repeats))
 
 
 def _ulps(a: np.ndarray, b: np.ndarray) -> int:

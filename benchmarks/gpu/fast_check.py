@@ -5,7 +5,11 @@ bands (with the 3-pixel circle margin plus one row for suppression) detected sid
 releases the GIL), the keypoints merged. relvis: ``FastDetector.detect`` replayed in a CUDA graph, timed with a
 device sync per call. Both are checked to give the same keypoints.
 
-    python benchmarks/gpu/fast_check.py [--size 1920x1080] [--threads 16] [--json PATH]
+    python benchmarks/gpu/fast_check.py [--size 1920x1080] [--threads 16] [--json PATH] [--device cuda:0]
+
+The three are timed round-robin (``relvis_warp.bench.harness.round_robin``), each with ``perf_counter``
+(``wall_time``; relvis with a device sync before and after, the second inside). ``--device cpu`` is a dry run of
+the script (no graph: the plain call is timed).
 """
 
 from __future__ import annotations
@@ -13,14 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
 import warp as wp
+
+from relvis_warp.bench.harness import graph_of, round_robin, wall_time
 
 
 def scene(h, w):
@@ -37,6 +41,7 @@ def main(argv=None):
     p.add_argument("--threshold", type=int, default=20)
     p.add_argument("--repeats", type=int, default=50)
     p.add_argument("--json")
+    p.add_argument("--device", default="cuda:0", help="cuda:0; cpu is a dry run of the script's logic")
     a = p.parse_args(argv)
     from relvis_warp.corners import FastDetector
 
@@ -62,31 +67,23 @@ def main(argv=None):
 
     got = sorted(cv_threads())
     assert got == ref, f"banded OpenCV differs: {len(got)} vs {len(ref)}"
-    fd = FastDetector((h, w), a.threshold, True, device="cuda:0")
-    dimg = wp.array(img, dtype=wp.uint8, device="cuda:0")
+    dev = wp.get_device(a.device)
+    fd = FastDetector((h, w), a.threshold, True, device=dev)
+    dimg = wp.array(img, dtype=wp.uint8, device=dev)
     fd.detect(dimg)
     kp, _ = fd.to_numpy()
     mine = sorted((float(x), float(y)) for x, y, _s in kp)
     assert mine == ref, f"Warp FAST differs from OpenCV: {len(mine)} vs {len(ref)}"
-    with wp.ScopedCapture(device="cuda:0", force_module_load=False) as cap:
-        fd.detect(dimg)
-    graph = cap.graph
-    t_cv1, t_cvn, t_wp = [], [], []
-    for _ in range(a.repeats):  # interleaved
-        t = time.perf_counter()
-        det.detect(img)
-        t_cv1.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        cv_threads()
-        t_cvn.append(time.perf_counter() - t)
-        wp.synchronize_device("cuda:0")
-        t = time.perf_counter()
-        wp.capture_launch(graph)
-        wp.synchronize_device("cuda:0")
-        t_wp.append(time.perf_counter() - t)
-    row = {"size": a.size, "keypoints": len(ref), "threads": nb, "opencv_1_ms": statistics.median(t_cv1) * 1e3,
-           "opencv_threads_ms": statistics.median(t_cvn) * 1e3, "warp_ms": statistics.median(t_wp) * 1e3,
-           "card": wp.get_device("cuda:0").name}
+    replay = graph_of(dev, lambda: fd.detect(dimg))
+
+    def sync():
+        wp.synchronize_device(dev)
+
+    med = round_robin({"opencv_1": lambda: wall_time(lambda: det.detect(img)),  # interleaved
+                       "opencv_threads": lambda: wall_time(cv_threads),
+                       "warp": lambda: wall_time(replay, 1, sync)}, a.repeats)
+    row = {"size": a.size, "keypoints": len(ref), "threads": nb, "opencv_1_ms": med["opencv_1"] * 1e3,
+           "opencv_threads_ms": med["opencv_threads"] * 1e3, "warp_ms": med["warp"] * 1e3, "card": dev.name}
     row["speedup_vs_threads"] = row["opencv_threads_ms"] / row["warp_ms"]
     print(json.dumps(row))
     if a.json:

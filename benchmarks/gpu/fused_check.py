@@ -35,9 +35,7 @@ import functools
 import json
 import platform
 import statistics
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +44,8 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from relvis_warp import frames as F  # noqa: E402
+from relvis_warp.bench.harness import copy_step, device_time, graph_of, round_robin, torch_time  # noqa: E402
+from relvis_warp.bench.machine import commit  # noqa: E402
 
 RES = {"720p": (720, 1280), "1080p": (1080, 1920), "4K": (2160, 3840)}
 G = 6  # updates a graph (distinct frames)
@@ -80,79 +80,23 @@ def size_of(label: str) -> tuple[int, int]:
     return h, w
 
 
-class Timer:
-    """CUDA-event time of ``reps`` calls of ``fn`` on Warp's stream (ms per call); wall time on the CPU."""
-
-    def __init__(self, device):
-        self.device = device
-        if device.is_cuda:
-            self.a = wp.Event(device, enable_timing=True)
-            self.b = wp.Event(device, enable_timing=True)
-
-    def __call__(self, fn, reps: int) -> float:
-        wp.synchronize_device(self.device)
-        if not self.device.is_cuda:
-            t0 = time.perf_counter()
-            for _ in range(reps):
-                fn()
-            wp.synchronize_device(self.device)
-            return (time.perf_counter() - t0) * 1e3 / reps
-        wp.record_event(self.a)
-        for _ in range(reps):
-            fn()
-        wp.record_event(self.b)
-        return wp.get_event_elapsed_time(self.a, self.b) / reps
-
-
-class TorchTimer:
-    def __init__(self, torch):
-        self.torch = torch
-        self.a = torch.cuda.Event(enable_timing=True)
-        self.b = torch.cuda.Event(enable_timing=True)
-
-    def __call__(self, fn, reps: int) -> float:
-        self.torch.cuda.synchronize()
-        self.a.record()
-        for _ in range(reps):
-            fn()
-        self.b.record()
-        self.b.synchronize()
-        return self.a.elapsed_time(self.b) / reps
-
-
 def replay_of(device, fn):
-    """A CUDA graph of ``fn`` and the callable that replays it (on the CPU, a dry run: ``fn`` itself)."""
-    fn()  # compile and load outside the capture
+    """``fn`` run once (compile, load, allocate), then the callable that replays its CUDA graph (on the CPU, a dry
+    run: ``fn`` itself)."""
+    fn()
     wp.synchronize_device(device)
-    if not device.is_cuda:
-        return fn, None
-    with wp.ScopedCapture(device=device) as cap:
-        fn()
-    graph = cap.graph
-    return (lambda: wp.capture_launch(graph)), graph
+    return graph_of(device, fn)
 
 
-def copy_contender(device, nbytes: int):
-    """A graph of G device-to-device copies of nbytes, each between its own pair of buffers (as the contenders read
-    G distinct frames: a pair copied over and over would sit in L2 at 1080p and overstate the ceiling)."""
-    src = [wp.full(max(nbytes, 1), 7, dtype=wp.uint8, device=device) for _ in range(G)]
-    dst = [wp.empty_like(a) for a in src]
-
-    def seq():
-        for a, b in zip(src, dst, strict=True):
-            wp.copy(b, a)
-
-    replay, graph = replay_of(device, seq)
-    return replay, (src, dst, graph)
+def wp_sampler(device, fn, reps: int, per: int):
+    """One sample: CUDA-event time of ``reps`` calls of ``fn`` on Warp's stream after a sync, ms a call of ``per``
+    updates (wall time on the CPU)."""
+    return lambda: device_time(device, fn, reps) * 1e3 / per
 
 
-def interleave(rounds: int, contenders: dict) -> dict:
-    """contenders: name -> (timer, fn, reps, calls a rep); median ms a call over the rounds."""
-    out = {name: [] for name in contenders}
-    for _ in range(rounds):
-        for name, (timer, fn, reps, per) in contenders.items():
-            out[name].append(timer(fn, reps) / per)
-    return {name: statistics.median(v) for name, v in out.items()}
+def torch_sampler(torch, fn, reps: int, per: int):
+    """One sample: torch CUDA-event time of ``reps`` eager calls of ``fn`` after a sync, ms a call of ``per``."""
+    return lambda: torch_time(torch, fn, reps) * 1e3 / per
 
 
 # -- the fused pass -------------------------------------------------------------------------------------------
@@ -247,15 +191,13 @@ def run_fused(args, device, torch, res, k, m, write_maps, write_view, knobs=None
         for i in range(G):
             fp.update(frames[i], dsmp[i] if m else None)
 
-    replay, graph = replay_of(device, seq)
-    # every object the graph reads or writes stays referenced until the graph is dropped
-    keep = {"fp": fp, "frames": frames, "samples": dsmp, "graph": graph, "replay": replay}
+    # every object the graph reads or writes stays referenced until the graph (held by the replay) is dropped
+    keep = {"fp": fp, "frames": frames, "samples": dsmp, "replay": replay_of(device, seq)}
     n = fp.n
     nbytes = fused_bytes(n, k, m if write_maps else 0, write_view)
-    copy_fn, copy_keep = copy_contender(device, nbytes // 2)
-    timer = Timer(device)
-    contenders = {label: (timer, keep["replay"], args.reps, G),
-                  "wp.copy (same bytes, graph)": (timer, copy_fn, args.reps, G)}
+    copy_fn = copy_contender(device, nbytes // 2)
+    contenders = {label: wp_sampler(device, keep["replay"], args.reps, G),
+                  "wp.copy (same bytes, graph)": wp_sampler(device, copy_fn, args.reps, G)}
     if torch is not None and not knobs:
         try:
             lut_np = F.sensor_lut(np.full(m, 1.5), device=device) if m else np.zeros((0, 256), np.uint8)
@@ -270,13 +212,13 @@ def run_fused(args, device, torch, res, k, m, write_maps, write_view, knobs=None
             for _ in range(G):
                 tstep()
             torch.cuda.synchronize()
-            contenders["torch composition"] = (TorchTimer(torch), tstep, max(args.reps // 4, 20), 1)
+            contenders["torch composition"] = torch_sampler(torch, tstep, max(args.reps // 4, 20), 1)
         except Exception as e:  # a baseline that fails must not hide the relvis rows
             print(f"# torch composition skipped: {type(e).__name__}: {e}", file=sys.stderr)
     for _ in range(3):  # warm-up
         keep["replay"]()
         copy_fn()
-    times = interleave(args.rounds, contenders)
+    times = round_robin(contenders, args.rounds)
     wp.synchronize_device(device)
     ok, status = verify_fused(fp, host, smp, k, m)
     rows = []
@@ -287,7 +229,7 @@ def run_fused(args, device, torch, res, k, m, write_maps, write_view, knobs=None
     for name, ms in times.items():
         rows.append(dict(desc, impl=name, ms=ms, gbps=nbytes / ms / 1e6, pct_copy=100 * copy_ms / ms,
                          exact=(status if name == label else None)))
-    del keep, copy_keep
+    del keep, copy_fn
     return rows, ok
 
 
@@ -306,12 +248,10 @@ def run_maps(args, device, torch, res, m):
         for i in range(G):
             F.apply_lut(imgs[i], lut, out=outs[i])  # device arrays in and out: launches only
 
-    replay, graph = replay_of(device, seq)
-    keep = {"imgs": imgs, "outs": outs, "lut": lut, "graph": graph, "replay": replay}
+    keep = {"imgs": imgs, "outs": outs, "lut": lut, "replay": replay_of(device, seq)}
     n = host[0].size
     nbytes = (1 + m) * n
-    copy_fn, copy_keep = copy_contender(device, nbytes // 2)
-    timer = Timer(device)
+    copy_fn = copy_contender(device, nbytes // 2)
     it = {"i": 0}
 
     def public_call():
@@ -319,9 +259,9 @@ def run_maps(args, device, torch, res, m):
         F.sensor_map(imgs[i], lam, out=outs[i])
         it["i"] += 1
 
-    contenders = {"relvis gather (graph)": (timer, keep["replay"], args.reps, G),
-                  "relvis sensor_map() call": (timer, public_call, max(args.reps // 4, 20), 1),
-                  "wp.copy (same bytes, graph)": (timer, copy_fn, args.reps, G)}
+    contenders = {"relvis gather (graph)": wp_sampler(device, keep["replay"], args.reps, G),
+                  "relvis sensor_map() call": wp_sampler(device, public_call, max(args.reps // 4, 20), 1),
+                  "wp.copy (same bytes, graph)": wp_sampler(device, copy_fn, args.reps, G)}
     if torch is not None:
         try:
             tl = torch.from_numpy(F.sensor_lut(lam, device=device)).to(torch.device(str(device)))
@@ -334,12 +274,12 @@ def run_maps(args, device, torch, res, m):
 
             tstep()
             torch.cuda.synchronize()
-            contenders[f"torch lut[:, img.long()] x{m}"] = (TorchTimer(torch), tstep, max(args.reps // 4, 20), 1)
+            contenders[f"torch lut[:, img.long()] x{m}"] = torch_sampler(torch, tstep, max(args.reps // 4, 20), 1)
         except Exception as e:
             print(f"# torch gather skipped: {type(e).__name__}: {e}", file=sys.stderr)
     for _ in range(3):
         keep["replay"]()
-    times = interleave(args.rounds, contenders)
+    times = round_robin(contenders, args.rounds)
     wp.synchronize_device(device)
     got = outs[G - 1].numpy()
     want = lut.numpy()[:, host[G - 1]]
@@ -348,17 +288,21 @@ def run_maps(args, device, torch, res, m):
     rows = [dict(kernel=f"sensor maps x{m}", res=res, shape=list(shape), maps=m, bytes=nbytes, formula="(1 + M) n",
                  impl=name, ms=ms, gbps=nbytes / ms / 1e6, pct_copy=100 * copy_ms / ms,
                  exact=status if name.startswith("relvis gather") else None) for name, ms in times.items()]
-    del keep, copy_keep
+    del keep, copy_fn
     return rows, status == "exact"
+
+
+def copy_contender(device, nbytes: int):
+    """A graph of G device-to-device copies of nbytes, each between its own pair of buffers (as the contenders read
+    G distinct frames: a pair copied over and over would sit in L2 at 1080p and overstate the ceiling)."""
+    return replay_of(device, copy_step(device, nbytes, G))
 
 
 def ceiling(device) -> dict:
     nbytes = 256 << 20
-    src = wp.empty(nbytes, dtype=wp.uint8, device=device)
-    dst = wp.empty_like(src)
-    timer = Timer(device)
-    wp.copy(dst, src)
-    ms = statistics.median(timer(lambda: wp.copy(dst, src), 20) for _ in range(5))
+    copy = copy_step(device, nbytes)
+    copy()
+    ms = statistics.median(device_time(device, copy, 20) for _ in range(5)) * 1e3
     return dict(kernel="ceiling: d2d copy 256 MiB", impl="wp.copy", bytes=2 * nbytes, ms=ms, gbps=2 * nbytes / ms / 1e6)
 
 
@@ -388,13 +332,10 @@ def main(argv=None) -> int:
             torch = _torch if _torch.cuda.is_available() else None
         except ImportError:
             torch = None
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent).stdout.strip() or None
-    except OSError:
-        commit = None
+    head = commit()[0]
     meta = dict(device=device.name, sm_count=getattr(device, "sm_count", None), warp=wp.__version__,
-                torch=getattr(torch, "__version__", None), commit=commit, python=platform.python_version())
+                torch=getattr(torch, "__version__", None), commit=head[:7] if head else None,
+                python=platform.python_version())
     print(f"# {meta}")
     rows = [ceiling(device)]
     ok = True

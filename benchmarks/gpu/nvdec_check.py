@@ -34,7 +34,6 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 import traceback
@@ -97,16 +96,14 @@ def environment(device: str) -> dict:
         env["pynvvideocodec"] = getattr(nvc, "__version__", "?")
     except Exception as e:
         env["pynvvideocodec"] = f"unavailable: {' '.join(str(e).split())[:200]}"
-    try:
-        env["driver"] = subprocess.run(["nvidia-smi", "--query-gpu=name,driver_version", "--format=csv,noheader"],
-                                       capture_output=True, text=True, timeout=20).stdout.strip()
+    try:  # the machine facts of relvis bench: the NVIDIA driver (NVML, else /proc) and the checkout's commit
+        from relvis_warp.bench.machine import commit, nvidia_driver
+
+        env["driver"] = nvidia_driver()
+        head = commit()[0]
+        env["commit"] = head[:7] if head else None
     except Exception:
-        env["driver"] = None
-    try:
-        env["commit"] = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True,
-                                       text=True, timeout=20).stdout.strip() or None
-    except Exception:
-        env["commit"] = None
+        env["driver"] = env["commit"] = None
     return env
 
 
