@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -341,6 +342,134 @@ def test_rounds_round_robin():
     assert set(med) == {"a", "b"} and all(v >= 0 for v in med.values())
     with pytest.raises(ValueError, match="round"):
         harness.rounds(contenders, 0)
+
+
+def test_wall_time_and_device_time_on_the_cpu():
+    log = []
+    t = harness.wall_time(lambda: log.append("f"), 3, sync=lambda: log.append("s"))
+    assert log == ["s", "f", "f", "f", "s"] and t >= 0  # sync before (untimed) and after the calls
+    calls = []
+    assert harness.device_time("cpu", lambda: calls.append(1), 4) >= 0 and len(calls) == 4
+    for f in (lambda: harness.wall_time(lambda: None, 0), lambda: harness.device_time("cpu", lambda: None, 0)):
+        with pytest.raises(ValueError, match="reps"):
+            f()
+
+
+def test_graph_of_and_copy_step_on_the_cpu():
+    def fn():
+        return None
+
+    assert harness.graph_of(wp.get_device("cpu"), fn) is fn  # no graphs on the CPU: the plain call
+    step = harness.copy_step("cpu", 16, pairs=2)
+    step()
+    with pytest.raises(ValueError, match="pairs"):
+        harness.copy_step("cpu", 16, pairs=0)
+
+
+class _FakeCuda:
+    """Just enough of Warp's CUDA API for device_time and graph_of: every call is logged."""
+
+    def __init__(self):
+        self.log = []
+        fake = self
+
+        class Event:
+            def __init__(self, device, enable_timing=False):
+                assert enable_timing
+                self.name = f"e{sum(1 for x in fake.log if x.startswith('new'))}"
+                fake.log.append("new " + self.name)
+
+        class Stream:
+            def record_event(self, e):
+                fake.log.append("record " + e.name)
+
+        class Capture:
+            def __init__(self, device, force_module_load):
+                assert force_module_load is False
+                self.graph = "G"
+
+            def __enter__(self):
+                fake.log.append("capture")
+                return self
+
+            def __exit__(self, *exc):
+                fake.log.append("end capture")
+
+        self.Event, self.ScopedCapture, self.stream = Event, Capture, Stream()
+
+    def get_device(self, d):
+        return types.SimpleNamespace(is_cuda=True)
+
+    def get_stream(self, device):
+        return self.stream
+
+    def synchronize_device(self, device):
+        self.log.append("sync")
+
+    def get_event_elapsed_time(self, a, b):
+        self.log.append(f"elapsed {a.name} {b.name}")
+        return 8.0  # ms
+
+    def capture_launch(self, graph):
+        self.log.append("launch " + graph)
+
+
+def test_device_time_and_graph_of_on_cuda(monkeypatch):
+    fake = _FakeCuda()
+    monkeypatch.setattr(harness, "wp", fake)
+    assert harness.device_time("cuda:0", lambda: fake.log.append("f"), 4) == pytest.approx(2e-3)
+    assert fake.log == ["sync", "new e0", "new e1", "record e0", "f", "f", "f", "f", "record e1", "elapsed e0 e1"]
+    fake.log.clear()
+    harness.device_time("cuda:0", lambda: None, sync=False)
+    assert "sync" not in fake.log  # behind the queued work
+    fake.log.clear()
+    replay = harness.graph_of("cuda:0", lambda: fake.log.append("f"))
+    assert fake.log == ["capture", "f", "end capture"]
+    replay()
+    assert fake.log[-1] == "launch G"
+
+
+def test_torch_time_with_a_fake_torch():
+    log = []
+
+    class Event:
+        def __init__(self, enable_timing=False):
+            self.name = "start" if not any(x.startswith("new") for x in log) else "end"
+            log.append("new " + self.name)
+
+        def record(self):
+            log.append("record " + self.name)
+
+        def synchronize(self):
+            log.append("wait " + self.name)
+
+        def elapsed_time(self, other):
+            return 6.0  # ms
+
+    torch = types.SimpleNamespace(cuda=types.SimpleNamespace(Event=Event, synchronize=lambda: log.append("sync")))
+    assert harness.torch_time(torch, lambda: log.append("f"), 3) == pytest.approx(2e-3)
+    assert log == ["sync", "new start", "new end", "record start", "f", "f", "f", "record end", "wait end"]
+    log.clear()
+    harness.torch_time(torch, lambda: None, sync=False)
+    assert "sync" not in log
+    with pytest.raises(ValueError, match="reps"):
+        harness.torch_time(torch, lambda: None, 0)
+
+
+def test_round_robin_order_and_medians():
+    order = []
+    vals = {"a": iter([3.0, 1.0, 2.0]), "b": iter([5.0, 5.0, 4.0])}
+
+    def sampler(k):
+        def sample():
+            order.append(k)
+            return next(vals[k])
+        return sample
+
+    med = harness.round_robin({"a": sampler("a"), "b": sampler("b")}, 3)
+    assert order == ["a", "b"] * 3 and med == {"a": 2.0, "b": 5.0}
+    with pytest.raises(ValueError, match="round"):
+        harness.round_robin({}, 0)
 
 
 def test_stats_and_rows():

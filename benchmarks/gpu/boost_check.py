@@ -29,11 +29,11 @@ import statistics
 
 import numpy as np
 import warp as wp
+from relvis_warp.kernels.lorentz import KERNELS
 
 import relvis_warp as rv
 from relvis_warp import launch_plan
 from relvis_warp.bench.harness import device_time, graph_of
-from relvis_warp.kernels.lorentz import KERNELS
 
 BETA = (0.3, -0.4, 0.5)
 ANGLES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
