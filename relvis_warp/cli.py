@@ -3,6 +3,7 @@
 Commands:
   relvis demo [--out DIR]                  the built-in synthetic road scene through the whole pipeline
   relvis run VIDEO --out DIR [options]     a video file (and an IMU log) through the pipeline
+  relvis batch INPUTS... --out DIR [opts]  many videos (files, globs, folders, manifests) on Ray Data, one dataset
   relvis info VIDEO                        what the container says about a video
   relvis bench [--quick] [--device D]      every kernel against the machine's measured ceilings and baselines
 
@@ -10,7 +11,9 @@ Exit codes: 0 done; 2 bad input or unusable output (one line on stderr, no trace
 before any work starts); 3 the stream stopped early (a truncated or corrupt file, a size change: the frames before
 are written and valid); 130 interrupted (Ctrl-C) and 143 terminated (SIGTERM): the frames done are written and
 valid; 1 an unexpected internal error (with a traceback: a bug). In every case but bad options, ``summary.json``
-says how the run ended and lists only files that exist.
+says how the run ended and lists only files that exist. ``relvis batch``: 0 every video done, 3 some failed or
+partial (one line each on stderr), 2 bad arguments, 130 / 143 interrupted (finished videos kept, ``videos.parquet``
+valid).
 """
 
 from __future__ import annotations
@@ -71,6 +74,23 @@ def _parser() -> argparse.ArgumentParser:
                    help="video decoder: nvdec (GPU, the nvdec extra; frames stay on the device), opencv, pyav; auto "
                         "(default): nvdec when the run's device is CUDA and PyNvVideoCodec is installed, else opencv")
 
+    b = sub.add_parser("batch", help="process many videos on Ray Data into one dataset (the scale extra)")
+    b.add_argument("inputs", nargs="+", metavar="INPUTS",
+                   help="video files, globs, folders, or a manifest (.csv / .parquet with a video column and optional "
+                        "imu, imu_format, imu_columns, frames_csv columns)")
+    common(b)
+    b.add_argument("--backend", default="auto", choices=["auto", "opencv", "pyav", "nvdec"], help="video decoder")
+    b.add_argument("--frame-time", default="frame_mid", choices=["start", "exposure_mid", "frame_mid"],
+                   help="which instant of a frames-CSV row is the frame's time (default frame_mid)")
+    b.add_argument("--time-shift-ns", type=int, default=0, help="t_imu = t_cam + shift (Kalibr's convention)")
+    b.add_argument("--workers", type=int, default=1, help="videos processed at once (Ray actors; default 1)")
+    b.add_argument("--gpus-per-worker", type=float, default=None,
+                   help="GPUs each worker reserves (default 1 when CUDA is present, else 0)")
+    b.add_argument("--address", default=None,
+                   help="Ray cluster: auto or ray://host:port joins one (default: a local Ray on this machine)")
+    b.add_argument("--retries", type=int, default=2,
+                   help="reruns of a video whose worker process died (default 2)")
+
     i = sub.add_parser("info", help="print what the container says about a video")
     i.add_argument("video")
 
@@ -129,30 +149,50 @@ def _demo(a) -> int:
 
 
 def _run(a) -> int:
-    from .io import open_source, read_imu, with_frame_timestamps
-    from .pipeline import Pipeline
+    from .pipeline import run_video
 
     cfg = _config(a, a.out, shift_ns=a.time_shift_ns)
-    cols = None
-    if a.imu_columns is not None:
-        if a.imu_format != "csv":
-            raise InputError("--imu-columns goes with --imu-format csv")
-        from .io.imu import parse_columns
-
-        cols = parse_columns(a.imu_columns)
-    elif a.imu and a.imu_format == "csv":
-        raise InputError("--imu-format csv needs --imu-columns (e.g. t=time,gyro_x=gx,...); or use --imu-format auto")
-    imu = None
-    if a.imu:
-        imu = read_imu(a.imu, format=a.imu_format, columns=cols) if cols else read_imu(a.imu, format=a.imu_format)
-    try:
-        source = open_source(a.video, backend=a.backend, device=cfg.device)
-    except ImportError as e:  # the decoder's optional package is missing: a user error, said in one line
-        raise InputError(str(e)) from None
-    if a.frames_csv:
-        source = with_frame_timestamps(source, a.frames_csv, reference=a.frame_time)
-    summary = Pipeline(cfg).run(source, imu)
+    summary = run_video(a.video, cfg, imu=a.imu, imu_format=a.imu_format, imu_columns=a.imu_columns,
+                        frames_csv=a.frames_csv, frame_time=a.frame_time, backend=a.backend)
     return _report(summary, a.quiet)
+
+
+def _batch(a) -> int:
+    cfg = _config(a, a.out, shift_ns=a.time_shift_ns)
+    if a.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {a.workers}")
+    if a.retries < 0:
+        raise InputError(f"--retries must be >= 0, got {a.retries}")
+    if a.gpus_per_worker is not None and not a.gpus_per_worker >= 0:
+        raise InputError(f"--gpus-per-worker must be >= 0, got {a.gpus_per_worker}")
+    try:
+        import ray.data  # noqa: F401
+    except ImportError:
+        raise InputError("relvis batch needs Ray Data: pip install 'relvis-warp[scale]'") from None
+    from .batch import resolve_inputs, run_batch
+
+    jobs = resolve_inputs(a.inputs)
+    log = os.path.join(a.out, "batch.log")
+    os.makedirs(a.out, exist_ok=True)
+    res = run_batch(jobs, a.out, cfg, backend=a.backend, frame_time=a.frame_time, workers=a.workers,
+                    gpus_per_worker=a.gpus_per_worker, address=a.address, retries=a.retries,
+                    progress=False if a.quiet else None, log=log)
+    bad = [r for r in res.rows if r["status"] in ("failed", "partial")]
+    for r in bad:
+        print(f"relvis: {r['status']}: {r['path']}: {r.get('error') or 'stopped early'}", file=sys.stderr)
+    frames = sum(r["frames"] or 0 for r in res.rows if r.get("run_id") == res.run_id)
+    if not a.quiet:
+        counts = ", ".join(f"{res.count(s)} {s}" for s in ("done", "partial", "failed", "pending") if res.count(s))
+        skipped = len(res.rows) - res.processed
+        el = max(res.seconds, 1e-9)
+        before = f" ({skipped} done before, skipped)" if skipped else ""
+        print(f"relvis: batch of {len(res.rows)} videos: {counts}{before}; {res.processed} run in {res.seconds:.1f} s "
+              f"({res.processed / el:.2f} videos/s, {frames / el:.1f} frames/s); dataset {a.out}/frames")
+    if res.stopped != "end":
+        print(f"relvis: {res.stopped}; the finished videos are kept, videos.parquet lists the rest as pending",
+              file=sys.stderr)
+        return EXIT_TERMINATED if res.stopped == "terminated" else EXIT_INTERRUPT
+    return EXIT_PARTIAL if bad else EXIT_OK
 
 
 def _info(a) -> int:
@@ -198,7 +238,8 @@ def _on_sigterm():
 
 
 def main(argv=None) -> int:
-    """Run one ``relvis`` command: parse the options, then demo, run, info or bench (:func:`relvis_warp.bench.main`).
+    """Run one ``relvis`` command: parse the options, then demo, run, batch, info or bench
+    (:func:`relvis_warp.bench.main`).
 
     Args:
         argv: the command line after ``relvis`` (a list of strings); None: ``sys.argv[1:]``.
@@ -220,7 +261,7 @@ def main(argv=None) -> int:
     try:
         if a.cmd == "bench":
             return bench.main(a)
-        return {"demo": _demo, "run": _run, "info": _info}[a.cmd](a)
+        return {"demo": _demo, "run": _run, "batch": _batch, "info": _info}[a.cmd](a)
     except (InputError, ValueError) as e:
         # InputError is bad input by definition; a ValueError here comes from validating the user's settings
         print(f"relvis: error: {e}", file=sys.stderr)

@@ -42,7 +42,7 @@ from .parallel import cpu_threads
 from .records import GROUPS, RecordWriter, columns, video_id
 from .stream import FrameStream
 
-__all__ = ["LOCK", "OUTPUTS", "Pipeline", "PipelineConfig", "RunSummary", "Terminated", "versions"]
+__all__ = ["LOCK", "OUTPUTS", "Pipeline", "PipelineConfig", "RunSummary", "Terminated", "run_video", "versions"]
 
 _DENSITY_FRAMES = 8  # frames kept for the feature-density-vs-k plot (k = 1 .. 4 over 5 end frames)
 
@@ -605,6 +605,56 @@ class Pipeline:
         if writer is not None:
             writer.commit()
         os.replace(tmp, os.path.join(out, "summary.json"))
+
+
+
+def run_video(video, config: PipelineConfig, *, imu=None, imu_format: str = "auto", imu_columns: str | None = None,
+              frames_csv=None, frame_time: str = "frame_mid", backend: str = "auto") -> RunSummary:
+    """One video file (and its IMU log) through a :class:`Pipeline`: the path of ``relvis run`` and of each video
+    of ``relvis batch``.
+
+    Args:
+        video: a video file, or an image-sequence folder with ``cam0/data.csv``.
+        config: the run's :class:`PipelineConfig` (``config.out`` is the output folder).
+        imu: the IMU log (CSV path), or None.
+        imu_format: the log's layout: ``auto``, ``asl``, ``phone``, ``xio``, ``csv``.
+        imu_columns: with ``imu_format="csv"``, the column of each field (``t=time,gyro_x=gx,...``).
+        frames_csv: per-frame sensor-clock timestamps, or None.
+        frame_time: which instant of a frames-CSV row is the frame's time (``start``, ``exposure_mid``,
+            ``frame_mid``).
+        backend: the decoder: ``auto``, ``opencv``, ``pyav``, ``nvdec``.
+
+    Returns:
+        The run's :class:`RunSummary` (also written as ``summary.json``).
+
+    Raises:
+        InputError: bad options, an unreadable IMU log or frames CSV, media that cannot be opened (a
+            :class:`~relvis_warp.errors.SourceError`), a decoder whose optional package is missing, and what
+            :meth:`Pipeline.run` raises.
+        FileNotFoundError: the video or a log does not exist.
+        KeyboardInterrupt: as :meth:`Pipeline.run`.
+    """
+    from .io import open_source, read_imu, with_frame_timestamps
+
+    cols = None
+    if imu_columns is not None:
+        if imu_format != "csv":
+            raise InputError("--imu-columns goes with --imu-format csv")
+        from .io.imu import parse_columns
+
+        cols = parse_columns(imu_columns)
+    elif imu and imu_format == "csv":
+        raise InputError("--imu-format csv needs --imu-columns (e.g. t=time,gyro_x=gx,...); or use --imu-format auto")
+    log = None
+    if imu:
+        log = read_imu(imu, format=imu_format, columns=cols) if cols else read_imu(imu, format=imu_format)
+    try:
+        source = open_source(video, backend=backend, device=config.device)
+    except ImportError as e:  # the decoder's optional package is missing: a user error, said in one line
+        raise InputError(str(e)) from None
+    if frames_csv:
+        source = with_frame_timestamps(source, frames_csv, reference=frame_time)
+    return Pipeline(config).run(source, log)
 
 
 @dataclass(eq=False)
