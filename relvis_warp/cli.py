@@ -179,7 +179,9 @@ def _batch(a) -> int:
                     progress=False if a.quiet else None, log=log)
     bad = [r for r in res.rows if r["status"] in ("failed", "partial")]
     for r in bad:
-        print(f"relvis: {r['status']}: {r['path']}: {r.get('error') or 'stopped early'}", file=sys.stderr)
+        why = r.get("error") or "stopped early"
+        why = why[len(r["path"]) + 2:] if why.startswith(r["path"] + ": ") else why  # the path is said once
+        print(f"relvis: {r['status']}: {r['path']}: {why}", file=sys.stderr)
     frames = sum(r["frames"] or 0 for r in res.rows if r.get("run_id") == res.run_id)
     if not a.quiet:
         counts = ", ".join(f"{res.count(s)} {s}" for s in ("done", "partial", "failed", "pending") if res.count(s))
