@@ -253,3 +253,45 @@ def test_cli_exit_codes_and_one_line_each(videos, tmp_path):
     assert {ln.split(": ")[2] for ln in lines} == {videos["corrupt"], videos["missing"]}
     assert "2 done, 2 failed" in p.stdout
     assert scan(out).num_rows == 20 + 24
+
+
+def test_ctrl_c_keeps_finished_videos_and_a_valid_table(videos, tmp_path):
+    """SIGINT once the first video is recorded: exit 130, videos.parquet readable, every done video's partition
+    whole and scannable, the rest pending; a rerun then finishes only those."""
+    import signal
+    import time
+
+    d = tmp_path / "long"
+    d.mkdir()
+    clips = []
+    for i in range(6):
+        p = d / f"long{i}.avi"
+        write_clip(p, 300, seed=10 + i)
+        clips.append(str(p))
+    out = tmp_path / "out"
+    env = {**os.environ, "RELVIS_CPU_THREADS": "1"}
+    cmd = [sys.executable, "-m", "relvis_warp.cli", "batch", *clips, "--out", str(out), "--device", "cpu",
+           "--no-plots", "--workers", "1"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    table = out / "videos.parquet"
+    deadline = time.monotonic() + 240
+    while p.poll() is None and time.monotonic() < deadline:
+        if table.exists() and "done" in pq.read_table(table).column("status").to_pylist():
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the batch ended before any video was recorded"
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    rows = {r["path"]: r for r in read_videos(out)}
+    assert set(rows) == set(clips)
+    done = [c for c in clips if rows[c]["status"] == "done"]
+    assert 1 <= len(done) < len(clips)
+    assert {rows[c]["status"] for c in clips if c not in done} <= {"pending"}
+    assert scan(out).num_rows == 300 * len(done)
+    mtimes = {c: os.path.getmtime(part_path(out, rows[c]["video_id"])) for c in done}
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert {c: os.path.getmtime(part_path(out, rows[c]["video_id"])) for c in done} == mtimes
+    assert scan(out).num_rows == 300 * len(clips)

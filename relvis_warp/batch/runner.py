@@ -461,6 +461,13 @@ def _execute(todo, out, config, rows, opts, result, *, backend, frame_time, work
                 term.flush()
             if started:
                 ray.shutdown()
+    if result.stopped != "end":
+        # a worker may have published a video whose row never reached the driver: the table is the truth, so the
+        # dataset holds exactly the done and partial rows (the rerun redoes the others)
+        for vid, r in rows.items():
+            if r["status"] not in ("done", "partial"):
+                remove_partition(out, vid)
+        write_videos(out, rows.values())
 
 
 def _dataset_pass(jobs, out, cfg, *, run_id, backend, frame_time, workers, cpus, gpus, retries, fault):
