@@ -272,16 +272,28 @@ def test_ctrl_c_keeps_finished_videos_and_a_valid_table(videos, tmp_path):
     env = {**os.environ, "RELVIS_CPU_THREADS": "1"}
     cmd = [sys.executable, "-m", "relvis_warp.cli", "batch", *clips, "--out", str(out), "--device", "cpu",
            "--no-plots", "--workers", "1"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     table = out / "videos.parquet"
-    deadline = time.monotonic() + 240
-    while p.poll() is None and time.monotonic() < deadline:
-        if table.exists() and "done" in pq.read_table(table).column("status").to_pylist():
-            break
-        time.sleep(0.05)
-    assert p.poll() is None, "the batch ended before any video was recorded"
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=120)
+
+    def statuses():
+        # one read of the bytes: the writer replaces the file whole, but a reader that opens it twice (metadata,
+        # then pages) could straddle a replace
+        try:
+            return pq.read_table(pa.BufferReader(table.read_bytes())).column("status").to_pylist()
+        except FileNotFoundError:
+            return []
+
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 240
+        while p.poll() is None and time.monotonic() < deadline and "done" not in statuses():
+            time.sleep(0.05)
+        assert p.poll() is None, "the batch ended before any video was recorded"
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.communicate()
     assert p.returncode == 130, err
     assert "Traceback" not in err
     rows = {r["path"]: r for r in read_videos(out)}
