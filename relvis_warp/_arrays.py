@@ -950,6 +950,15 @@ def to_numpy(x) -> np.ndarray:
 
     Raises:
         TypeError: ``x`` is not an array kind the package reads.
+
+    Examples:
+        >>> import numpy as np, warp as wp
+        >>> import relvis_warp as rv
+        >>> a = wp.array(np.arange(3, dtype=np.float32), device="cpu")
+        >>> rv.to_numpy(a)
+        array([0., 1., 2.], dtype=float32)
+        >>> isinstance(rv.default_device(), str)
+        True
     """
     if isinstance(x, np.ndarray):
         return x

@@ -238,6 +238,26 @@ def compose(a, b, *, out=None, device=None):
 
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import boost, boost_matrix, compose, inverse, lorentz_factor
+        >>> beta = np.array([0.6, 0.0, 0.0])
+        >>> float(lorentz_factor(beta, device="cpu"))
+        1.25
+        >>> L = boost_matrix(beta, device="cpu")
+        >>> print(np.round(L, 4))
+        [[ 1.25 -0.75  0.    0.  ]
+         [-0.75  1.25  0.    0.  ]
+         [ 0.    0.    1.    0.  ]
+         [ 0.    0.    0.    1.  ]]
+        >>> print(np.round(boost(np.array([1.0, 0.0, 0.0, 0.0]), beta, device="cpu"), 4))
+        [ 1.25 -0.75  0.    0.  ]
+        >>> print(np.round(compose(L, inverse(L, device="cpu"), device="cpu"), 4))
+        [[1. 0. 0. 0.]
+         [0. 1. 0. 0.]
+         [0. 0. 1. 0.]
+         [0. 0. 0. 1.]]
     """
     call = Call(device, {"a": (a, (4, 4)), "b": (b, (4, 4))})
     res = call.output((4, 4), out=out)
@@ -309,6 +329,15 @@ def wigner_rotation(beta1, beta2, *, check: bool = True, out=None, device=None):
         ValueError: with ``check=True``, an invalid velocity (naming ``beta1`` or ``beta2``); the argument errors of
             the module docstring.
         TypeError: ``out`` that is not None or a pair; the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import boost_velocity, boost_matrix, wigner_rotation
+        >>> R, u = wigner_rotation(np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.5, 0.0]), device="cpu")
+        >>> R.shape, u.shape
+        ((4, 4), (3,))
+        >>> print(np.round(boost_velocity(boost_matrix(np.array([0.3, 0.0, 0.4]), device="cpu"), device="cpu"), 4))
+        [0.3 0.  0.4]
     """
     if out is None:
         out = (None, None)
@@ -366,6 +395,18 @@ def poincare(x, L, a, *, out=None, device=None):
 
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import boost_matrix, poincare, transform
+        >>> L = boost_matrix(np.array([0.6, 0.0, 0.0]), device="cpu")
+        >>> x = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+        >>> print(np.round(transform(x, L, device="cpu"), 4))
+        [[ 1.25 -0.75  0.    0.  ]
+         [-0.75  1.25  0.    0.  ]]
+        >>> print(np.round(poincare(x, L, np.array([1.0, 0.0, 0.0, 0.0]), device="cpu"), 4))
+        [[ 2.25 -0.75  0.    0.  ]
+         [ 0.25  1.25  0.    0.  ]]
     """
     return transform(x, L, a, out=out, device=device)
 

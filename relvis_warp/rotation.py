@@ -72,6 +72,15 @@ def plane_rotation(plane: str, angle, *, out=None, device=None):
     Raises:
         ValueError: an unknown plane; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import plane_rotation
+        >>> print(np.round(plane_rotation("xy", np.pi / 2, device="cpu"), 4))
+        [[ 1.  0.  0.  0.]
+         [ 0.  0. -1.  0.]
+         [ 0.  1.  0.  0.]
+         [ 0.  0.  0.  1.]]
     """
     name = _ALIASES.get(plane, plane)
     if name not in _k.PLANES:
@@ -104,6 +113,18 @@ def rotation4d(psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None)
 
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import rotate4d, rotation4d
+        >>> R = rotation4d(np.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0, device="cpu")
+        >>> print(np.round(R, 4))
+        [[ 1.  0.  0.  0.]
+         [ 0.  0. -1.  0.]
+         [ 0.  1.  0.  0.]
+         [ 0.  0.  0.  1.]]
+        >>> print(np.round(rotate4d(np.array([0.0, 1.0, 0.0, 0.0]), np.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0, device="cpu"), 4))
+        [[0. 0. 1. 0.]]
     """
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
     call = Call(device, {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
@@ -165,6 +186,12 @@ def temporal_angles(psi, theta, phi, beta, *, check: bool = True, out=None, devi
     Raises:
         ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import temporal_angles
+        >>> print(np.round(temporal_angles(0.1, 0.2, 0.3, np.array([0.6, 0.0, 0.0]), device="cpu"), 4))
+        [0.175 0.35  0.525]
     """
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     _check(call, "beta", check)
@@ -248,6 +275,12 @@ def small_angle_error_bound(psi, theta, phi, beta, *, out=None, device=None):
 
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import small_angle_error_bound
+        >>> float(small_angle_error_bound(0.0, 0.0, 0.0, np.array([0.6, 0.0, 0.0]), device="cpu"))
+        0.0
     """
     call = _angle_call(device, psi, theta, phi, {"beta": (beta, (3,))})
     res = call.output((), dtype=np.float64, out=out)
@@ -308,6 +341,14 @@ def translation4d(T, beta, *, matrix: bool = False, check: bool = True, out=None
     Raises:
         ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import temporal_factor, translation4d
+        >>> float(np.round(temporal_factor(np.array([0.6, 0.0, 0.0]), device="cpu"), 4))
+        1.25
+        >>> print(np.round(translation4d(np.array([1.0, 2.0, 3.0]), np.array([0.6, 0.0, 0.0]), device="cpu"), 4))
+        [2.8062 1.     2.     3.    ]
     """
     call = Call(device, {"T": (T, (3,)), "beta": (beta, (3,))})
     _check(call, "beta", check)
@@ -342,6 +383,12 @@ def dof_four_vector(psi, theta, phi, T, beta, *, check: bool = True, out=None, d
     Raises:
         ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import dof_four_vector
+        >>> dof_four_vector(0.1, 0.2, 0.3, np.array([1.0, 2.0, 3.0]), np.array([0.6, 0.0, 0.0]), device="cpu").shape
+        (5, 5)
     """
     call = _angle_call(device, psi, theta, phi, {"T": (T, (3,)), "beta": (beta, (3,))})
     _check(call, "beta", check)
