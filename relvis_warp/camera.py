@@ -72,6 +72,19 @@ def intrinsics(F, px, py, u0, v0, skew=0.0, *, check: bool = True, dtype=None, o
         ValueError: with ``check=True``, an invalid entry (naming the argument, the count and the first index); the
             argument errors of the module docstring.
         TypeError: a ``dtype`` other than float32 or float64; the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import intrinsics, project_points, projection
+        >>> K = intrinsics(0.004, 2e-6, 2e-6, 320.0, 240.0, device="cpu")
+        >>> print(np.round(K, 1))
+        [[2.0e+03 0.0e+00 3.2e+02]
+         [0.0e+00 2.0e+03 2.4e+02]
+         [0.0e+00 0.0e+00 1.0e+00]]
+        >>> M = projection(K, np.eye(3), np.zeros(3), device="cpu")
+        >>> print(np.round(project_points(M, np.array([[0.0, 0.0, 2.0], [1.0, 0.5, 2.0]]), device="cpu"), 1))
+        [[ 320.  240.]
+         [1320.  740.]]
     """
     call = Call(device, {"F": (F, ()), "px": (px, ()), "py": (py, ()), "u0": (u0, ()), "v0": (v0, ()),
                          "skew": (skew, ())}, dtype=dtype)
@@ -265,6 +278,15 @@ def projection4d(K, psi, theta, phi, T, beta, *, time_row: bool = False, check: 
         ValueError: with ``check=True``, an invalid velocity (naming ``beta``); the argument errors of the module
             docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import intrinsics_from_pixels, projection4d, sensor_projection
+        >>> K = intrinsics_from_pixels(500.0, 500.0, 320.0, 240.0, device="cpu")
+        >>> projection4d(K, 0.0, 0.0, 0.0, np.zeros(3), np.array([0.6, 0.0, 0.0]), device="cpu").shape
+        (3, 5)
+        >>> sensor_projection(K, np.array([0.0, 0.0, 0.0, 9.81]), device="cpu").shape
+        (4,)
     """
     call = Call(device, {"K": (K, (3, 3)), "psi": (psi, ()), "theta": (theta, ()), "phi": (phi, ()),
                          "T": (T, (3,)), "beta": (beta, (3,))})

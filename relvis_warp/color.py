@@ -100,6 +100,13 @@ def coefficients(matrix: str = "bt709", full_range: bool = False) -> dict:
     Raises:
         ValueError: an unknown matrix.
         TypeError: ``full_range`` not a bool.
+
+    Examples:
+        >>> from relvis_warp.color import coefficients, matrix_name
+        >>> matrix_name("BT.709")
+        'bt709'
+        >>> sorted(coefficients("bt601"))
+        ['a', 'cbu', 'cgu', 'cgv', 'crv', 'y0']
     """
     e = exact_coefficients(matrix, full_range)
     scale = float(1 << _k.FRACTION_BITS)
@@ -197,6 +204,12 @@ class Nv12Params:
     Raises:
         TypeError: a non-integer size, ``full_range`` not a bool.
         ValueError: a size < 1, an unknown matrix, order, chroma or rotation.
+
+    Examples:
+        >>> from relvis_warp.color import Nv12Params
+        >>> p = Nv12Params(4, 2, matrix="bt601", order="rgb")
+        >>> p.width, p.height, p.cw
+        (4, 2, 2)
     """
 
     __slots__ = ("width", "height", "cw", "ch", "args", "out_shape", "matrix", "full_range", "order", "chroma",
@@ -282,6 +295,17 @@ def nv12_to_bgr(y, uv, width: int, height: int, *, matrix: str = "bt709", full_r
     Raises:
         TypeError / ValueError: a plane of another dtype or rank, too small for the display size, planes (or
         ``out``) on different devices, an unknown matrix, order, chroma or rotation.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.color import nv12_to_bgr
+        >>> y = np.full((2, 4), 128, np.uint8)
+        >>> uv = np.full((1, 4), 128, np.uint8)
+        >>> bgr = nv12_to_bgr(y, uv, 4, 2, device="cpu")
+        >>> bgr.shape, bgr.dtype
+        ((2, 4, 3), dtype('uint8'))
+        >>> bgr[0, 0].tolist()
+        [130, 130, 130]
     """
     p = Nv12Params(width, height, matrix=matrix, full_range=full_range, order=order, chroma=chroma, rotate=rotate)
     ya, ydev, ykind = _plane("y", y, device)

@@ -130,6 +130,17 @@ class FastDetector:
     second such step first for colour: the gray conversion); a CUDA detect is four launches (five for colour). Both
     have fixed arguments, no allocation and no host sync when the frame is a contiguous ``wp.array`` on the
     device; on CUDA it can be captured in a CUDA graph (after one call has compiled the kernels).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import FastDetector
+        >>> det = FastDetector((32, 32), threshold=20, device="cpu")
+        >>> img = np.zeros((32, 32), np.uint8)
+        >>> img[16, 16] = 255
+        >>> keypoints, count = det.detect(img)
+        >>> kp, found = det.to_numpy()
+        >>> kp.shape, found
+        ((1, 3), 1)
     """
 
     def __init__(self, shape, threshold: int = 20, nonmax: bool = True, *, max_keypoints: int | None = None,
@@ -334,6 +345,19 @@ def fast(image, threshold: int = 20, nonmax: bool = True, *, max_keypoints: int 
             a bool.
         ValueError: a bad image shape, ``threshold`` outside [0, 255], ``max_keypoints`` < 1, arguments on different
             devices.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import default_capacity, fast
+        >>> img = np.zeros((32, 32), np.uint8)
+        >>> img[16, 16] = 255
+        >>> kp, n = fast(img, device="cpu")
+        >>> n, kp.dtype
+        (1, dtype('float32'))
+        >>> print(kp)
+        [[ 16.  16. 254.]]
+        >>> default_capacity((32, 32), True) > 0
+        True
     """
     img = Image("image", image, device=device, ndims=(3,), channels=CHANNELS, allow_2d=True)
     det = FastDetector(img.shape, threshold, nonmax, max_keypoints=max_keypoints, device=img.device,

@@ -30,6 +30,15 @@ class RelvisError(Exception):
 
     Raises:
         Nothing beyond ``Exception``'s constructor.
+
+    Examples:
+        >>> from relvis_warp.errors import InputError, RelvisError
+        >>> try:
+        ...     raise InputError("no such column", path="imu.csv", column="gyro_x")
+        ... except RelvisError as e:
+        ...     print(e)
+        ...
+        imu.csv: column 'gyro_x': no such column
     """
 
 
@@ -45,6 +54,14 @@ class InputError(RelvisError, ValueError):
 
     Raises:
         TypeError: ``path`` is neither a ``str`` nor ``os.PathLike``.
+
+    Examples:
+        >>> from relvis_warp.errors import InputError
+        >>> e = InputError("bad unit", path="imu.csv", line=3, value="furlong")
+        >>> isinstance(e, ValueError)
+        True
+        >>> print(e)
+        imu.csv:3: bad unit (value 'furlong')
     """
 
     def __init__(self, problem: str, *, path=None, line: int | None = None, column=None, value=None):
@@ -77,6 +94,14 @@ class SourceError(InputError):
 
     Raises:
         TypeError: as :class:`InputError`.
+
+    Examples:
+        >>> from relvis_warp.errors import InputError, SourceError
+        >>> e = SourceError("cannot decode", path="clip.mp4")
+        >>> isinstance(e, InputError)
+        True
+        >>> print(e)
+        clip.mp4: cannot decode
     """
 
 
@@ -88,6 +113,16 @@ class RelvisWarning(UserWarning):
 
     Raises:
         Nothing beyond ``UserWarning``'s constructor.
+
+    Examples:
+        >>> import warnings
+        >>> from relvis_warp.errors import RelvisWarning, warn
+        >>> with warnings.catch_warnings(record=True) as caught:
+        ...     warnings.simplefilter("always")
+        ...     warn("2 rows dropped")
+        ...
+        >>> caught[0].category is RelvisWarning, str(caught[0].message)
+        (True, '2 rows dropped')
     """
 
 
@@ -124,4 +159,9 @@ class NotDifferentiableError(RelvisError, TypeError):
 
     Raises:
         Nothing beyond ``TypeError``'s constructor.
+
+    Examples:
+        >>> from relvis_warp.errors import NotDifferentiableError, RelvisError
+        >>> issubclass(NotDifferentiableError, RelvisError)
+        True
     """

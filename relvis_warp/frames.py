@@ -37,6 +37,11 @@ def accumulator_dtype(k: int) -> np.dtype:
 
     Raises:
         Nothing beyond Python's own errors for a ``k`` that does not compare with an int.
+
+    Examples:
+        >>> from relvis_warp.frames import accumulator_dtype
+        >>> accumulator_dtype(4), accumulator_dtype(300)
+        (dtype('uint16'), dtype('uint32'))
     """
     return np.dtype(np.uint16) if k <= 258 else np.dtype(np.uint32)
 
@@ -66,6 +71,16 @@ def superimpose(frames, k: int | None = None, *, cumulative: bool = False, out=N
     Raises:
         TypeError: ``frames`` not uint8, ``k`` not an integer, ``out`` of another dtype.
         ValueError: a shape other than ``(T, H, W, C)``, ``k < 1`` or ``k > T``, ``out`` of another shape or device.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.frames import display, superimpose
+        >>> frames = np.stack([np.full((2, 2, 1), v, np.uint8) for v in (10, 30, 25)])
+        >>> N = superimpose(frames, device="cpu")
+        >>> N.reshape(-1).tolist(), N.dtype
+        ([25, 25, 25, 25], dtype('uint16'))
+        >>> display(N, 3, "mean", device="cpu").reshape(-1).tolist()
+        [13, 13, 13, 13]
     """
     img = Image("frames", frames, device=device, ndims=(4,))
     T = img.shape[0]
@@ -103,6 +118,18 @@ class Superimposer:
     Raises:
         TypeError: ``k`` not an integer, ``dtype`` not uint16 or uint32.
         ValueError: a bad ``shape``, ``k < 1``, a ``dtype`` too narrow for the window, an unknown ``device``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import Superimposer
+        >>> s = Superimposer((2, 2, 1), k=3, device="cpu")
+        >>> for v in (10, 30, 25):
+        ...     N = s.update(np.full((2, 2, 1), v, np.uint8))
+        ...
+        >>> N.numpy().tolist()
+        [25, 25, 25, 25]
+        >>> s.frames_seen
+        3
     """
 
     def __init__(self, shape, k: int, device=None, dtype=None):
@@ -303,6 +330,14 @@ def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous",
         TypeError: samples that are not numbers, ``out`` of another dtype.
         ValueError: non-finite samples, shapes that do not broadcast, a bad ``delta``, an unknown policy, ``out``
             of another shape or device.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import sensor_intensities, sensor_intensity
+        >>> print(np.round(sensor_intensity(np.array([1.0, 2.0]), np.array([1.5, 2.0]), device="cpu"), 3))
+        [1.2 1. ]
+        >>> sensor_intensities(np.array([[1.0], [1.5], [2.0]]), device="cpu").shape
+        (2, 1)
     """
     scale = _scale(delta)
     zp = _policy(zero, ZERO_POLICIES, "zero")
@@ -442,6 +477,19 @@ def apply_lut(image, lut, *, out=None, device=None):
     Raises:
         TypeError: an image or tables that are not uint8, ``out`` of another dtype.
         ValueError: a bad image or table shape, arguments on different devices, ``out`` of another shape or device.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import apply_lut, map_histograms, histogram, sensor_lut
+        >>> lut = sensor_lut(np.array([64.0, 128.0]), device="cpu")
+        >>> lut.shape, lut.dtype
+        ((2, 256), dtype('uint8'))
+        >>> img = np.full((2, 2, 3), 100, np.uint8)
+        >>> maps = apply_lut(img, lut, device="cpu")
+        >>> maps.shape
+        (2, 2, 2, 3)
+        >>> map_histograms(histogram(img, device="cpu"), lut, device="cpu").shape
+        (2, 3, 256)
     """
     t = read_arg("lut", lut, (256,), allow_int=True)
     if t.dtype != np.uint8 or len(t.shape) != 2:
@@ -532,6 +580,14 @@ def green_ratio(maps, order: str = "bgr", *, device=None):
     Raises:
         TypeError: maps that are not uint8.
         ValueError: an unknown ``order`` or one that does not name the channels, a bad shape or channel count.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import green_ratio
+        >>> maps = np.zeros((1, 2, 2, 3), np.uint8)
+        >>> maps[0, 0, :, 1] = 200
+        >>> print(np.round(green_ratio(maps, device="cpu"), 3))
+        [0.5]
     """
     if order not in ("bgr", "rgb", "bgra", "rgba"):
         raise ValueError(f"order: expected 'bgr', 'rgb', 'bgra' or 'rgba', got {order!r}")

@@ -249,6 +249,20 @@ def histogram(image, bins=256, mask=None, *, range=None, out=None, device=None):
     a call is a memset of the output and one kernel launch: no host sync and, with ``out=`` given, no
     allocation, so it can run in a streaming loop or be captured in a CUDA graph (after one warm-up
     call has compiled the kernel).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import histogram, histogram_peaks
+        >>> img = np.zeros((4, 4, 3), np.uint8)
+        >>> img[:2, :, 1] = 7
+        >>> h = histogram(img, device="cpu")
+        >>> h.shape, h.dtype
+        ((3, 256), dtype('int64'))
+        >>> h[1, [0, 7]].tolist()
+        [8, 8]
+        >>> bins, counts = histogram_peaks(h, device="cpu")
+        >>> bins.tolist(), counts.tolist()
+        ([0, 0, 0], [16, 8, 16])
     """
     arg = _read_image(image)
     dt = arg.dtype

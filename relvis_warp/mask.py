@@ -159,6 +159,16 @@ def parabolic_mask(shape, center, *, form: str = "parabolic", scale=None, quanti
             the wrong shape or not writable in place.
         TypeError: ``dtype`` not float32 or uint8; ``threshold``, ``z`` or ``zeta`` not a real number; ``center``,
             ``scale`` or ``e`` not float numbers; an ``out`` of another dtype.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import apply_mask, parabolic_mask
+        >>> m = parabolic_mask((4, 6), (3.0, 2.0), device="cpu")
+        >>> m.shape, m.dtype
+        ((4, 6), dtype('float32'))
+        >>> img = np.full((4, 6, 3), 200, np.uint8)
+        >>> apply_mask(img, m, device="cpu").shape
+        (4, 6, 3)
     """
     h, w = _shape(shape)
     if form not in FORMS:

@@ -59,6 +59,13 @@ class Path(NamedTuple):
 
     Raises:
         Nothing beyond Python's own errors (a NamedTuple: the fields are not checked).
+
+    Examples:
+        >>> from relvis_warp.metric import DIRECTIONS, PATHS
+        >>> PATHS[0]
+        Path(r1='z', r2='zx', eq=38)
+        >>> PATHS[0].name, len(PATHS)
+        ('z->zx', 6)
     """
 
     r1: str
@@ -100,6 +107,13 @@ class Direction(NamedTuple):
 
     Raises:
         Nothing beyond Python's own errors (a NamedTuple: the fields are not checked).
+
+    Examples:
+        >>> from relvis_warp.metric import DIRECTIONS
+        >>> DIRECTIONS[0]
+        Direction(axis='x', paths=(3, 2), eq=44)
+        >>> [d.axis for d in DIRECTIONS]
+        ['x', 'y', 'z']
     """
 
     axis: str
@@ -268,6 +282,17 @@ def metric_surface(points, quantity: str = "det", *, out=None, device=None):
     Raises:
         ValueError: an unknown ``quantity``; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import metric_grid, metric_surface, path_matrices
+        >>> pts = metric_grid((2, 3), device="cpu")
+        >>> pts.shape
+        (2, 3, 4)
+        >>> path_matrices(pts, device="cpu").shape
+        (2, 3, 6, 4, 4)
+        >>> metric_surface(pts, device="cpu").shape
+        (2, 3)
     """
     q = _quantity(quantity)
     call = _points_call(points, device)
@@ -444,6 +469,15 @@ class PrintedComparison(NamedTuple):
 
     Raises:
         Nothing beyond Python's own errors (a NamedTuple: the fields are not checked).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import compare_printed
+        >>> c = compare_printed(np.array([[1.0, 0.5, 0.25, 2.0]]), device="cpu")[44]
+        >>> c.eq, c.what
+        (44, 'x-referred (M4 M3)')
+        >>> c.agrees in (True, False)
+        True
     """
 
     eq: int
@@ -485,6 +519,15 @@ def compare_printed(points, *, rtol: float = 1e-9, device=None) -> dict[int, Pri
 
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import compare_printed
+        >>> res = compare_printed(np.array([[1.0, 0.5, 0.25, 2.0]]), device="cpu")
+        >>> sorted(res)
+        [38, 39, 40, 41, 42, 43, 44, 45, 46]
+        >>> type(res[38]).__name__
+        'PrintedComparison'
     """
     p = _host_points(points)
     lib = np.concatenate([characteristic_polynomials(p, device=device),

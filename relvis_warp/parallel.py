@@ -105,6 +105,19 @@ def set_cpu_threads(n: int | None) -> int:
     Raises:
         TypeError: ``n`` is not an integer.
         ValueError: ``n`` < 1, or ``RELVIS_CPU_THREADS`` is not a positive integer when ``n`` is ``None``.
+
+    Examples:
+        >>> from relvis_warp import cpu_threads, set_cpu_threads
+        >>> from relvis_warp.parallel import bands
+        >>> bands(10, 3)
+        [(0, 4), (4, 7), (7, 10)]
+        >>> old = cpu_threads()
+        >>> set_cpu_threads(2)
+        2
+        >>> cpu_threads()
+        2
+        >>> set_cpu_threads(old) == old
+        True
     """
     global _threads
     value = _default() if n is None else _parse(n, "n")

@@ -108,6 +108,13 @@ def plane_labels(*, tex: bool = False) -> dict[str, tuple[str, str]]:
 
     Raises:
         Nothing beyond Python's own errors (``tex`` is only tested for truth).
+
+    Examples:
+        >>> from relvis_warp.schlingel import is_temporal, plane_labels
+        >>> plane_labels()["E1"]
+        ('x*', 'zeta')
+        >>> is_temporal("E1")
+        True
     """
     names = AXES_TEX if tex else AXES
     return {p: (names[a], names[b]) for p, ((a, b), _) in PLANES.items()}
@@ -130,6 +137,17 @@ def schlingel_project(points, form: str = "unrestricted", *, out=None, device=No
     Raises:
         ValueError: an unknown ``form``; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp import dof_counts, schlingel_dominant, schlingel_project
+        >>> x = np.array([[1.0, 2.0, 0.0, 0.0], [0.5, 0.0, 0.0, 3.0]])
+        >>> schlingel_project(x, device="cpu").shape
+        (2, 6, 2)
+        >>> schlingel_dominant(x, device="cpu").tolist()
+        [0, 5]
+        >>> dof_counts(4)
+        (6, 4)
     """
     code = _form_code(form)
     call = Call(device, {"points": (points, (4,))})

@@ -43,6 +43,13 @@ def spearman(a, b) -> float | None:
         that is constant over them (never NaN).
     Raises:
         InputError: ``a`` and ``b`` of different lengths.
+
+    Examples:
+        >>> from relvis_warp.stats import spearman
+        >>> spearman([1, 2, 3, 4], [10, 20, 30, 50])
+        1.0
+        >>> spearman([1, 2, 3, 4], [4, 3, 2, 1])
+        -1.0
     """
     x = np.asarray(a, dtype=np.float64).ravel()
     y = np.asarray(b, dtype=np.float64).ravel()
