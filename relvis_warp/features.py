@@ -79,6 +79,13 @@ class DetectorUnavailable(RelvisError, RuntimeError):
 
     Raises:
         Nothing beyond what ``Exception`` raises.
+
+    Examples:
+        >>> from relvis_warp.features import DetectorUnavailable, available_detectors
+        >>> "fast" in available_detectors()
+        True
+        >>> issubclass(DetectorUnavailable, Exception)
+        True
     """
 
 
@@ -166,6 +173,17 @@ class Detector:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.features import make_detector
+        >>> det = make_detector("fast", threshold=20)
+        >>> det.name, det.params["threshold"]
+        ('fast', 20)
+        >>> img = np.zeros((32, 32), np.uint8)
+        >>> img[16, 16] = 255
+        >>> det.detect(img).shape
+        (1, 5)
     """
 
     name: str
@@ -296,6 +314,17 @@ def detect(image, detector="fast") -> np.ndarray:
         InputError: a bad image (:func:`to_gray`), or a detector that is none of these.
         DetectorUnavailable: a detector named that this OpenCV lacks.
         cv2.error: OpenCV fails on an image of at least 64 px a side.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.features import KEYPOINT_COLUMNS, detect, to_gray
+        >>> img = np.zeros((32, 32, 3), np.uint8)
+        >>> img[16, 16] = 255
+        >>> to_gray(img).shape
+        (32, 32)
+        >>> kp = detect(img, "fast")
+        >>> kp.shape, KEYPOINT_COLUMNS[:3]
+        ((1, 5), ('x', 'y', 'response'))
     """
     det = _as_detector(detector)
     gray = to_gray(image)
@@ -329,6 +358,13 @@ def density_map(keypoints, shape, cell: int = 32, *, out=None):
         InputError: ``cell`` not a positive integer, ``shape`` not ``(H, W)`` with H, W >= 1, or ``keypoints`` not
             of shape ``(N, >= 2)``.
         TypeError, ValueError: ``out`` of another dtype, shape or device, or not writable in place.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.features import density_map
+        >>> kp = np.array([[1.0, 1.0, 0, 0, 0], [40.0, 1.0, 0, 0, 0]], np.float32)
+        >>> density_map(kp, (32, 64), cell=32).tolist()
+        [[1, 1]]
     """
     if isinstance(cell, bool) or not isinstance(cell, (int, np.integer)) or cell < 1:
         raise InputError(f"cell: expected a positive integer number of pixels, got {cell!r}")
@@ -374,6 +410,17 @@ class FeatureDensity:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.features import feature_density
+        >>> frames = np.zeros((3, 32, 32, 3), np.uint8)
+        >>> frames[:, 16, 16] = 255
+        >>> fd = feature_density(frames, ks=(1, 2), detectors=("fast",), device="cpu")
+        >>> fd.counts.shape
+        (1, 2, 2)
+        >>> [(r["detector"], r["k"]) for r in fd.table()]
+        [('fast', 1), ('fast', 2)]
     """
 
     detectors: tuple[str, ...]

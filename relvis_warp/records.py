@@ -63,6 +63,16 @@ def columns(*, axes, channels, imu: bool, host_detectors=(), fast: dict | None =
         ``string``.
     Raises:
         KeyError: an axis of no known sensor group.
+
+    Examples:
+        >>> from relvis_warp.records import columns, schema, video_id
+        >>> cols = columns(axes=("gyro_x",), channels=("b", "g", "r"), imu=True)
+        >>> cols[0][:3]
+        ('frame', 'int64', False)
+        >>> len(schema(cols, {}).names) == len(cols)
+        True
+        >>> len(video_id("/tmp/clip.mp4", 1234))
+        16
     """
     out = [("frame", "int64", False, "", "frame index in the stream, from 0"),
            ("timestamp_ns", "int64", False, "ns", "frame time: ns since the video's clock zero (container "
@@ -142,6 +152,20 @@ class RecordWriter:
 
     Raises:
         OSError: the ``.partial`` file cannot be created.
+
+    Examples:
+        >>> import os, tempfile
+        >>> import pyarrow.parquet as pq
+        >>> from relvis_warp.records import RecordWriter, columns
+        >>> cols = [c for c in columns(axes=(), channels=("gray",), imu=False) if c[0] == "frame"]
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> w = RecordWriter(tmp.name, cols, {"example": "1"})
+        >>> w.write({"frame": [0, 1]})
+        >>> w.close()
+        'frames.parquet'
+        >>> pq.read_table(os.path.join(tmp.name, "frames.parquet")).to_pydict()
+        {'frame': [0, 1]}
+        >>> tmp.cleanup()
     """
 
     def __init__(self, out: str, cols, metadata: dict):

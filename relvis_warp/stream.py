@@ -56,6 +56,11 @@ def channel_names(order: str, channels: int) -> tuple[str, ...]:
 
     Raises:
         ValueError: an ``order`` that does not name ``channels`` channels.
+
+    Examples:
+        >>> from relvis_warp.stream import channel_names
+        >>> channel_names("bgr", 3), channel_names("rgb", 1)
+        (('b', 'g', 'r'), ('gray',))
     """
     if channels == 1:
         return ("gray",)
@@ -80,6 +85,15 @@ class Batch:
 
     Raises:
         Nothing beyond Python's own errors (it only keeps its arguments).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.stream import FrameStream
+        >>> fs = FrameStream((2, 2), k=2, batch=2, device="cpu")
+        >>> fs.step(np.zeros((2, 2), np.uint8))
+        >>> batch = fs.flush()
+        >>> batch.n, batch.result()["frame"].tolist()
+        (1, [0])
     """
 
     def __init__(self, stage: FrameStream, bank: int, n: int, first: int, event):
@@ -124,6 +138,21 @@ class FrameStream:
 
     Raises:
         ValueError, TypeError: a bad setting, naming it.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.stream import FrameStream
+        >>> fs = FrameStream((4, 4, 3), k=2, n_maps=1, batch=4, device="cpu")
+        >>> for v in (10, 20, 40):
+        ...     fs.step(np.full((4, 4, 3), v, np.uint8), np.array([1.0]))
+        ...
+        >>> cols = fs.read()
+        >>> cols["frame"].tolist(), cols["k"].tolist()
+        ([0, 1, 2], [1, 2, 2])
+        >>> cols["peak"].shape, cols["lam"].shape
+        ((3, 3), (3, 1))
+        >>> fs.channels
+        ('b', 'g', 'r')
     """
 
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, delta: float = 128.0, zero: str = "previous",
