@@ -33,6 +33,14 @@ def cluster_features(p1, p2=None, *, eps: float = 12.0, min_samples: int = 3, fl
     Raises:
         InputError: correspondences of another shape.
         TypeError, ValueError: ``out`` of another dtype, shape or device, or not writable in place.
+
+    Examples:
+        >>> import numpy as np
+        >>> p1 = np.array([[60.0, 40.0], [40.0, 60.0], [80.0, 60.0], [60.0, 80.0], [70.0, 70.0]])
+        >>> p2 = 50.0 + (p1 - 50.0) * 1.2
+        >>> from relvis_warp.correspondence.clusters import cluster_features
+        >>> cluster_features(p1, p2, eps=50.0, min_samples=2).tolist()
+        [0, 0, 0, 0, 0]
     """
     P1, P2 = read_pairs(p1, p2)
     N = len(P1)

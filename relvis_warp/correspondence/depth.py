@@ -35,6 +35,15 @@ class NearFar:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> p1 = np.array([[60.0, 40.0], [40.0, 60.0], [80.0, 60.0], [60.0, 80.0], [70.0, 70.0]])
+        >>> p2 = 50.0 + (p1 - 50.0) * 1.2
+        >>> from relvis_warp.correspondence.depth import near_far
+        >>> nf = near_far(p1, p2, (50.0, 50.0), dt=0.1, speed=10.0)
+        >>> nf.found, np.round(nf.tau, 3).tolist()
+        (True, [0.5, 0.5, 0.5, 0.5, 0.5])
     """
 
     displacement: np.ndarray

@@ -32,6 +32,14 @@ def derotate(points, K, R, *, out=None):
         InputError: ``points`` not of shape ``(N, 2)``, or ``K``, ``R`` not ``(3, 3)``.
         numpy.linalg.LinAlgError: ``K`` is singular.
         TypeError, ValueError: ``out`` of another dtype, shape or device, or not writable in place.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.correspondence.derotation import derotate
+        >>> K = np.array([[100.0, 0.0, 50.0], [0.0, 100.0, 50.0], [0.0, 0.0, 1.0]])
+        >>> print(np.round(derotate(np.array([[50.0, 50.0], [60.0, 50.0]]), K, np.eye(3)), 3))
+        [[50. 50.]
+         [60. 50.]]
     """
     p = read_points("points", points)
     Km = np.asarray(K, dtype=np.float64)

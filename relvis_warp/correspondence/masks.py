@@ -38,6 +38,15 @@ class MaskAgreement:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> p1 = np.array([[60.0, 40.0], [40.0, 60.0], [80.0, 60.0], [60.0, 80.0], [70.0, 70.0]])
+        >>> p2 = 50.0 + (p1 - 50.0) * 1.2
+        >>> from relvis_warp.correspondence.masks import mask_agreement
+        >>> ma = mask_agreement(p1, p2, (50.0, 50.0), (100, 100), device="cpu")
+        >>> ma.found, ma.n_used
+        (True, 5)
     """
 
     found: bool

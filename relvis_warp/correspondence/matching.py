@@ -74,6 +74,17 @@ class Matches:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.correspondence.matching import match_features
+        >>> img = np.zeros((48, 48), np.uint8)
+        >>> img[20:28, 20:28] = 255
+        >>> m = match_features(img, np.roll(img, 2, axis=1), "lk")
+        >>> m.method, m.p1.shape[1]
+        ('lk', 2)
+        >>> bool(np.allclose(m.p2[m.good] - m.p1[m.good], [2.0, 0.0], atol=0.1))
+        True
     """
 
     pairs: np.ndarray
@@ -134,6 +145,13 @@ def read_pairs(p1, p2) -> tuple[np.ndarray, np.ndarray]:
         ``(P1, P2)``, float64 NumPy ``(N, 2)`` each (new arrays for the ``(N, 2, 2)`` and :class:`Matches` forms).
     Raises:
         InputError: a shape other than these, or ``p1`` and ``p2`` of different lengths.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.correspondence.matching import read_pairs
+        >>> p1, p2 = read_pairs(np.zeros((3, 2, 2)), None)
+        >>> p1.shape, p2.dtype
+        ((3, 2), dtype('float64'))
     """
     if isinstance(p1, Matches) and p2 is None:
         g = p1.pairs[p1.good]

@@ -40,6 +40,15 @@ class TemporalIntersections:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> p1 = np.array([[60.0, 40.0], [40.0, 60.0], [80.0, 60.0], [60.0, 80.0], [70.0, 70.0]])
+        >>> p2 = 50.0 + (p1 - 50.0) * 1.2
+        >>> from relvis_warp.correspondence.temporal import temporal_intersections
+        >>> ti = temporal_intersections(p1, p2, pairs=np.array([[0, 1], [0, 3]]))
+        >>> ti.pairs.shape, len(ti.kind_names)
+        ((2, 2), 2)
     """
 
     pairs: np.ndarray

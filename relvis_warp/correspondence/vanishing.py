@@ -36,6 +36,15 @@ class VanishingPoint:
 
     Raises:
         Nothing beyond Python's ``TypeError`` for a missing argument (the fields are not validated).
+
+    Examples:
+        >>> import numpy as np
+        >>> p1 = np.array([[60.0, 40.0], [40.0, 60.0], [80.0, 60.0], [60.0, 80.0], [70.0, 70.0]])
+        >>> p2 = 50.0 + (p1 - 50.0) * 1.2
+        >>> from relvis_warp.correspondence.vanishing import vanishing_point
+        >>> vp = vanishing_point(p1, p2)
+        >>> vp.found, np.round(vp.point, 3).tolist(), vp.n_inliers
+        (True, [50.0, 50.0], 5)
     """
 
     found: bool

@@ -119,6 +119,19 @@ class ImuLog:
 
     Raises:
         InputError: ``t_ns`` not 1-D integers or not strictly increasing, a sensor array not ``(N, 3)``, no sensor.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.imu import ImuLog
+        >>> log = ImuLog(np.arange(5, dtype=np.int64) * 5_000_000, gyro=np.zeros((5, 3)), accel=np.ones((5, 3)))
+        >>> log.sensors, log.rate_hz
+        (('gyro', 'accel'), 200.0)
+        >>> log.axes[:3]
+        ('gyro_x', 'gyro_y', 'gyro_z')
+        >>> log.stack("gyro").shape
+        (5, 3)
+        >>> log.slice(0, 10_000_000).t_ns.tolist()
+        [0, 5000000]
     """
 
     t_ns: np.ndarray
@@ -631,6 +644,24 @@ def read_imu(path, format: str = "auto", **kw) -> ImuLog:
         InputError: an unknown format name, ``columns``/``units``/``delimiter`` for a format other than csv,
             csv without ``columns``, and everything the reader raises.
         TypeError: a keyword argument no reader takes.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from relvis_warp.io.imu import detect_imu_format, expand_axes, read_imu
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> path = os.path.join(tmp.name, "imu.csv")
+        >>> with open(path, "w") as f:
+        ...     _ = f.write("timestamp_ns,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2\\n")
+        ...     _ = f.write("0,0,0,0.1,0,0,9.8\\n5000000,0,0,0.1,0,0,9.8\\n")
+        ...
+        >>> detect_imu_format(path)
+        'phone'
+        >>> log = read_imu(path)
+        >>> log.t_ns.tolist(), log.gyro[0].tolist()
+        ([0, 5000000], [0.0, 0.0, 0.1])
+        >>> expand_axes("accel")
+        ('accel_x', 'accel_y', 'accel_z')
+        >>> tmp.cleanup()
     """
     unknown = sorted(set(kw) - set(_CSV_OPTIONS))
     if unknown:

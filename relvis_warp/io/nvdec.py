@@ -72,6 +72,12 @@ class NvdecUnavailable(RelvisError, ImportError):
 
     Raises:
         Nothing beyond ``ImportError``'s constructor.
+
+    Examples:
+        >>> from relvis_warp.io.nvdec import NvdecUnavailable
+        >>> from relvis_warp.errors import RelvisError
+        >>> issubclass(NvdecUnavailable, RelvisError)
+        True
     """
 
 
@@ -85,6 +91,12 @@ class NvdecUnsupported(SourceError):
 
     Raises:
         TypeError: as :class:`~relvis_warp.errors.InputError`.
+
+    Examples:
+        >>> from relvis_warp.io.nvdec import NvdecUnsupported
+        >>> from relvis_warp.errors import SourceError
+        >>> issubclass(NvdecUnsupported, SourceError)
+        True
     """
 
 
@@ -472,6 +484,12 @@ class NvdecSource(VideoSource):
         TypeError: ``full_range`` neither a bool nor None.
     Warns:
         RelvisWarning: a rotation tag left unapplied (``rotate="none"``); while iterating, as VideoSource.
+
+    Examples:
+        >>> from relvis_warp.io.nvdec import NvdecSource, available
+        >>> from relvis_warp.io.video import FrameSource
+        >>> issubclass(NvdecSource, FrameSource), isinstance(available(), bool)
+        (True, True)
     """
 
     _kind = "nvdec"

@@ -77,6 +77,14 @@ def open_source(source, backend: str = "opencv", *, start: int = 0, stop: int | 
         NvdecUnavailable: ``"nvdec"`` without PyNvVideoCodec (an ``ImportError`` naming the ``nvdec`` extra).
         ValueError: an unknown backend, bad ``start``/``stop``/``step``, or a range given with an open source.
         TypeError: ``source`` of another type.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.opener import open_source
+        >>> from relvis_warp.io.video import MemorySource
+        >>> src = MemorySource(np.zeros((2, 4, 4), np.uint8))
+        >>> open_source(src) is src
+        True
     """
     if isinstance(source, FrameSource):
         if (start, stop, step) != (0, None, 1):

@@ -62,6 +62,17 @@ class Alignment:
 
     Raises:
         Nothing beyond the dataclass constructor (the arrays are taken as given).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.imu import ImuLog
+        >>> from relvis_warp.io.sync import align
+        >>> log = ImuLog(np.arange(11, dtype=np.int64) * 10_000_000, gyro=np.tile(np.arange(11.0)[:, None], (1, 3)))
+        >>> al = align(np.array([0, 33_000_000, 66_000_000]), log, axes="gyro_x")
+        >>> al.axes, np.round(al.values[:, 0], 3).tolist()
+        (('gyro_x',), [0.0, 3.3, 6.6])
+        >>> al.in_range.tolist()
+        [True, True, True]
     """
 
     frame_t_ns: np.ndarray
@@ -249,6 +260,16 @@ class StreamAligner:
         max_gap_ns: > 0, or None (see above).
     Raises:
         InputError: bad arguments, unknown axes, an empty log.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.imu import ImuLog
+        >>> from relvis_warp.io.sync import StreamAligner
+        >>> log = ImuLog(np.arange(11, dtype=np.int64) * 10_000_000, gyro=np.tile(np.arange(11.0)[:, None], (1, 3)))
+        >>> step = StreamAligner(log, "gyro_x")
+        >>> values, in_range, samples, gap = step(50_000_000)
+        >>> values.tolist(), in_range
+        ([5.0], True)
     """
 
     def __init__(self, imu: ImuLog, axes: Iterable[str] | str | None = None, *, shift_ns: int = 0,

@@ -103,6 +103,12 @@ class FrameTruth:
 
     Raises:
         Nothing beyond the dataclass constructor (the values are taken as given).
+
+    Examples:
+        >>> from relvis_warp.io.synthetic import SyntheticScene
+        >>> ft = SyntheticScene(width=32, height=24, n_frames=3, device="cpu").truth.at(1)
+        >>> ft.i, int(ft.t_ns), ft.R.shape
+        (1, 33333333, (3, 3))
     """
 
     i: int
@@ -191,6 +197,12 @@ class SyntheticTruth:
             coordinates, inclusive), NaN when not visible; ``vehicle_box_raw``: the same unclipped (NaN when entirely
             behind the camera); ``vehicle_visible``: ``(n,)``.
         vehicle_rear: ``(n, 3)`` the centre of its rear face in the world.
+
+    Examples:
+        >>> from relvis_warp.io.synthetic import SyntheticScene
+        >>> truth = SyntheticScene(width=32, height=24, n_frames=3, device="cpu").truth
+        >>> truth.t_ns.tolist(), truth.R.shape
+        ([0, 33333333, 66666667], (3, 3, 3))
     """
 
     K = _Table()
@@ -413,6 +425,17 @@ class SyntheticScene:
     Raises:
         InputError: a parameter of the wrong type or out of its range (the message names it).
         ValueError: an unknown ``device``.
+
+    Examples:
+        >>> from relvis_warp.io.synthetic import SyntheticScene
+        >>> scene = SyntheticScene(width=32, height=24, n_frames=3, device="cpu")
+        >>> frame = scene.render(0)
+        >>> frame.shape, frame.numpy().dtype
+        ((24, 32, 3), dtype('uint8'))
+        >>> scene.timestamps_ns.tolist()
+        [0, 33333333, 66666667]
+        >>> scene.imu().sensors
+        ('gyro', 'accel', 'mag')
     """
 
     channels = 3
@@ -1017,6 +1040,12 @@ class SyntheticSource(FrameSource):
 
     Raises:
         TypeError: ``scene`` is not a :class:`SyntheticScene`.
+
+    Examples:
+        >>> from relvis_warp.io.synthetic import SyntheticScene, SyntheticSource
+        >>> src = SyntheticSource(SyntheticScene(width=32, height=24, n_frames=2, device="cpu"))
+        >>> [(t, frame.shape) for t, frame in src]
+        [(0, (24, 32, 3)), (33333333, (24, 32, 3))]
     """
 
     _kind = "synthetic"

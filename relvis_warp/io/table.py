@@ -84,6 +84,23 @@ class Table:
     Raises:
         Nothing beyond what building the attributes raises: tables come from :func:`read_table`, which checks
         the file.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from relvis_warp.io.table import read_header, read_table
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> path = os.path.join(tmp.name, "t.csv")
+        >>> with open(path, "w") as f:
+        ...     _ = f.write("time,value\\n0.0,1.5\\n0.1,2.5\\n")
+        ...
+        >>> read_header(path)
+        ['time', 'value']
+        >>> t = read_table(path)
+        >>> t.header, t.column(1)
+        (['time', 'value'], ['1.5', '2.5'])
+        >>> t.floats(1).tolist()
+        [1.5, 2.5]
+        >>> tmp.cleanup()
     """
 
     def __init__(self, path: str, header: list[str] | None, lines: np.ndarray, *, rows: list[list[str]] | None = None,

@@ -172,6 +172,15 @@ class FrameSource(abc.ABC):
     Raises:
         Nothing beyond what a subclass's constructor raises (this class cannot be made itself: ``_generate`` is
         abstract, TypeError).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.video import FrameSource, MemorySource
+        >>> src = MemorySource(np.zeros((3, 4, 6, 3), np.uint8), fps=30)
+        >>> isinstance(src, FrameSource), src.shape, src.frame_count
+        (True, (4, 6, 3), 3)
+        >>> [t for t, frame in src]
+        [0, 33333333, 66666667]
     """
 
     _kind = "source"
@@ -636,6 +645,26 @@ class VideoSource(FrameSource):
     Warns:
         RelvisWarning: a rotation tag the pyav backend does not apply; while iterating, a stream that ends early
             or timestamps repaired.
+
+    Examples:
+        >>> import os, tempfile
+        >>> import cv2, numpy as np
+        >>> from relvis_warp.io.video import VideoSource, opencv_metadata
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> path = os.path.join(tmp.name, "clip.avi")
+        >>> vw = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (32, 24))
+        >>> for v in range(3):
+        ...     vw.write(np.full((24, 32, 3), 50 * v, np.uint8))
+        ...
+        >>> vw.release()
+        >>> opencv_metadata(path)["frame_count"]
+        3
+        >>> with VideoSource(path) as src:
+        ...     shapes = [frame.shape for _, frame in src]
+        ...
+        >>> shapes
+        [(24, 32, 3), (24, 32, 3), (24, 32, 3)]
+        >>> tmp.cleanup()
     """
 
     def __init__(self, path, backend: str = "opencv", *, start: int = 0, stop: int | None = None, step: int = 1):
@@ -845,6 +874,22 @@ class ImageSequence(FrameSource):
         InputError: a CSV row without a file name, a timestamp that is not an integer in int64 or does not
             increase (naming its line), a CSV that is not UTF-8 or malformed, non-8-bit images.
         ValueError, TypeError: bad ``start``/``stop``/``step``.
+
+    Examples:
+        >>> import os, tempfile
+        >>> import cv2, numpy as np
+        >>> from relvis_warp.io.video import ImageSequence
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> os.makedirs(os.path.join(tmp.name, "cam0", "data"))
+        >>> with open(os.path.join(tmp.name, "cam0", "data.csv"), "w") as f:
+        ...     for i in range(2):
+        ...         _ = f.write(f"{i * 50_000_000},{i}.png\\n")
+        ...         _ = cv2.imwrite(os.path.join(tmp.name, "cam0", "data", f"{i}.png"), np.zeros((4, 6), np.uint8))
+        ...
+        >>> seq = ImageSequence(tmp.name)
+        >>> [(t, frame.shape) for t, frame in seq]
+        [(0, (4, 6, 1)), (50000000, (4, 6, 1))]
+        >>> tmp.cleanup()
     """
 
     _kind = "imread"
@@ -920,6 +965,15 @@ class MemorySource(FrameSource):
             timestamps of the wrong length, not integers or not strictly increasing.
         ValueError: an ``fps`` that is not a positive number, or none without ``timestamps_ns``; bad
             ``start``/``stop``/``step``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.video import MemorySource
+        >>> src = MemorySource([np.full((2, 2), v, np.uint8) for v in range(4)], step=2)
+        >>> [int(frame.max()) for _, frame in src]
+        [0, 2]
+        >>> src.info()["frame_count"]
+        4
     """
 
     _kind = "memory"
@@ -1044,6 +1098,15 @@ class RetimedSource(FrameSource):
     Raises:
         TypeError: ``source`` is not a FrameSource, or ``frames`` neither a path nor a pair.
         InputError: a frame table that breaks the rules of :func:`with_frame_timestamps`.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.io.video import MemorySource, RetimedSource, with_frame_timestamps
+        >>> src = MemorySource(np.zeros((2, 2, 2), np.uint8))
+        >>> log = (np.array([0, 1]), np.array([1_000, 34_000]))
+        >>> timed = with_frame_timestamps(src, log)
+        >>> isinstance(timed, RetimedSource), [t for t, _ in timed]
+        (True, [1000, 34000])
     """
 
     def __init__(self, source: FrameSource, frames, *, reference: str = "start"):
