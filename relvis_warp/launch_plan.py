@@ -85,6 +85,13 @@ def flat(v: wp.array, n: int) -> wp.array:
 
     Raises:
         Nothing beyond Warp's own errors.
+
+    Examples:
+        >>> import numpy as np, warp as wp
+        >>> from relvis_warp.launch_plan import flat
+        >>> v = wp.array(np.zeros((2, 3, 4), np.float32), device="cpu")
+        >>> flat(v, 6).shape
+        (6,)
     """
     f = wp.array(ptr=v.ptr, dtype=v.dtype, shape=(n,), device=v.device, copy=False)
     f._ref = v

@@ -76,6 +76,18 @@ class PipelineConfig:
 
     Raises:
         InputError: any setting of the wrong type or out of its range (the message names it).
+
+    Examples:
+        >>> from relvis_warp.pipeline import PipelineConfig
+        >>> cfg = PipelineConfig(out="run", k=4, device="cpu")
+        >>> cfg.k, cfg.maps
+        (4, ('accel', 'gyro', 'mag', 'time'))
+        >>> try:
+        ...     PipelineConfig(out="run", k=0)
+        ... except ValueError as e:
+        ...     print(type(e).__name__)
+        ...
+        InputError
     """
 
     out: str
@@ -160,6 +172,12 @@ class RunSummary:
 
     Raises:
         Nothing beyond the dataclass constructor.
+
+    Examples:
+        >>> from relvis_warp.pipeline import RunSummary
+        >>> s = RunSummary(frames=3)
+        >>> s.frames, s.stopped, s.interrupted
+        (3, 'end of stream', False)
     """
 
     frames: int = 0
@@ -202,6 +220,21 @@ class Pipeline:
 
     Raises:
         ValueError: an unknown ``config.device``.
+
+    Examples:
+        >>> import os, tempfile
+        >>> import numpy as np
+        >>> from relvis_warp.io.video import MemorySource
+        >>> from relvis_warp.pipeline import Pipeline, PipelineConfig
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> frames = np.stack([np.full((8, 8, 3), 10 * i, np.uint8) for i in range(4)])
+        >>> cfg = PipelineConfig(out=tmp.name, k=2, maps=("time",), device="cpu", plots=False)
+        >>> summary = Pipeline(cfg).run(MemorySource(frames, fps=10), None)
+        >>> summary.frames, summary.stopped
+        (4, 'end of stream')
+        >>> "frames.parquet" in os.listdir(tmp.name)
+        True
+        >>> tmp.cleanup()
     """
 
     def __init__(self, config: PipelineConfig):
@@ -778,6 +811,11 @@ class Terminated(KeyboardInterrupt):
 
     Raises:
         Nothing beyond ``KeyboardInterrupt``'s constructor.
+
+    Examples:
+        >>> from relvis_warp.pipeline import Terminated
+        >>> issubclass(Terminated, KeyboardInterrupt)
+        True
     """
 
 
@@ -833,6 +871,11 @@ def versions() -> dict:
         ``{"relvis_warp", "warp", "numpy", "opencv", "python"}`` -> version strings.
     Raises:
         ImportError: OpenCV or Warp cannot be imported.
+
+    Examples:
+        >>> from relvis_warp.pipeline import versions
+        >>> isinstance(versions(), dict)
+        True
     """
     import platform
 

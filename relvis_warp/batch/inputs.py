@@ -51,6 +51,12 @@ class Job:
 
     Raises:
         Nothing beyond the dataclass constructor.
+
+    Examples:
+        >>> from relvis_warp.batch.inputs import Job
+        >>> job = Job(video="clip.mp4", video_id="v0123", imu="imu.csv")
+        >>> job.video, job.imu_format
+        ('clip.mp4', 'auto')
     """
 
     video: str

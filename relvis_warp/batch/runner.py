@@ -246,6 +246,12 @@ class BatchResult:
 
     Raises:
         Nothing beyond the dataclass constructor.
+
+    Examples:
+        >>> from relvis_warp.batch.runner import BatchResult
+        >>> r = BatchResult(out="out", rows=[{"status": "done"}, {"status": "failed"}])
+        >>> r.count("done"), r.stopped
+        (1, 'end')
     """
 
     out: str

@@ -96,6 +96,12 @@ class BenchError(InputError):
 
     Raises:
         Nothing beyond what the interpreter raises.
+
+    Examples:
+        >>> from relvis_warp.bench import BenchError
+        >>> from relvis_warp.errors import InputError
+        >>> issubclass(BenchError, InputError)
+        True
     """
 
 
@@ -221,6 +227,13 @@ class Rows(list):
 
     Raises:
         Nothing beyond what the interpreter raises.
+
+    Examples:
+        >>> from relvis_warp.bench import COLUMNS, Rows
+        >>> rows = Rows()
+        >>> rows.append({c: None for c in COLUMNS})
+        >>> len(rows), rows.failures
+        (1, [])
     """
 
     def __init__(self):

@@ -80,6 +80,13 @@ def stats(samples) -> dict:
 
     Raises:
         ValueError: ``samples`` is empty.
+
+    Examples:
+        >>> from relvis_warp.bench.harness import bytes_copy, stats
+        >>> bytes_copy(1024)
+        2048
+        >>> sorted(stats([1.0, 2.0, 3.0]))[:3]
+        ['repeats', 'seconds', 'seconds_max']
     """
     a = np.asarray(samples, dtype=np.float64)
     if a.size == 0:

@@ -110,6 +110,11 @@ def cpu_count() -> int:
 
     Raises:
         Nothing beyond what the interpreter raises.
+
+    Examples:
+        >>> from relvis_warp.bench.machine import cpu_count
+        >>> cpu_count() >= 1
+        True
     """
     try:
         return len(os.sched_getaffinity(0))

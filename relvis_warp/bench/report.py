@@ -162,6 +162,21 @@ class JsonLines:
 
     Raises:
         OSError: the file cannot be opened for writing.
+
+    Examples:
+        >>> import json, os, tempfile
+        >>> from relvis_warp.bench.report import JsonLines, mib
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> path = os.path.join(tmp.name, "rows.jsonl")
+        >>> out = JsonLines(path)
+        >>> out.write({"kernel": "boost", "n": 4})
+        >>> out.close()
+        >>> with open(path) as f:
+        ...     [json.loads(line) for line in f]
+        [{'kernel': 'boost', 'n': 4}]
+        >>> mib(3 * 2**20)
+        '3 MiB'
+        >>> tmp.cleanup()
     """
 
     def __init__(self, path):

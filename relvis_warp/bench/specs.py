@@ -200,6 +200,17 @@ def numpy_boost_matrix(beta) -> np.ndarray:
 
     Raises:
         ValueError: ``beta`` does not have 3 components.
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.bench.specs import bytes_boost, numpy_boost_matrix
+        >>> print(np.round(numpy_boost_matrix(np.array([0.6, 0.0, 0.0])), 4) + 0.0)
+        [[ 1.25 -0.75  0.    0.  ]
+         [-0.75  1.25  0.    0.  ]
+         [ 0.    0.    1.    0.  ]
+         [ 0.    0.    0.    1.  ]]
+        >>> bytes_boost(4)
+        128
     """
     beta = np.asarray(beta, np.float64)
     if beta.shape != (3,):
