@@ -123,7 +123,8 @@ def rotation4d(psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None)
          [ 0.  0. -1.  0.]
          [ 0.  1.  0.  0.]
          [ 0.  0.  0.  1.]]
-        >>> print(np.round(rotate4d(np.array([0.0, 1.0, 0.0, 0.0]), np.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0, device="cpu"), 4))
+        >>> x = np.array([0.0, 1.0, 0.0, 0.0])
+        >>> print(np.round(rotate4d(x, np.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0, device="cpu"), 4))
         [[0. 0. 1. 0.]]
     """
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)

@@ -651,7 +651,8 @@ def read_imu(path, format: str = "auto", **kw) -> ImuLog:
         >>> tmp = tempfile.TemporaryDirectory()
         >>> path = os.path.join(tmp.name, "imu.csv")
         >>> with open(path, "w") as f:
-        ...     _ = f.write("timestamp_ns,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,accel_x_m_s2,accel_y_m_s2,accel_z_m_s2\\n")
+        ...     _ = f.write("timestamp_ns,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,")
+        ...     _ = f.write("accel_x_m_s2,accel_y_m_s2,accel_z_m_s2\\n")
         ...     _ = f.write("0,0,0,0.1,0,0,9.8\\n5000000,0,0,0.1,0,0,9.8\\n")
         ...
         >>> detect_imu_format(path)
