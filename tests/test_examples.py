@@ -26,8 +26,10 @@ def _doctests(name: str) -> list[doctest.DocTest]:
     return [t for t in doctest.DocTestFinder().find(mod, name) if t.examples]
 
 
-# modules holding at least one example (read from the source so that collection imports nothing)
-WITH_EXAMPLES = sorted(n for n in PUBLIC if ">>>" in MODULES[n].read_text())
+# modules holding at least one example (read from the source so that collection imports nothing); a private module
+# counts too: its public names are re-exported (relvis_warp.to_numpy lives in relvis_warp._arrays)
+WITH_EXAMPLES = sorted(n for n, p in MODULES.items() if not n.startswith("relvis_warp.kernels")
+                       and not n.endswith(".__main__") and ">>>" in p.read_text())
 
 
 def test_every_public_class_has_an_example():
