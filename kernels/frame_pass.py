@@ -72,11 +72,11 @@ from .sensor_map import (
     lookup4,
     map_hist_add,
     map_hist_zero,
-    map_value,
     store_row_word,
     store_word,
     strict_green,
     tab_get,
+    table_value,
     transpose4,
     vcmpgtu4,
     vcmpltu4,
@@ -504,7 +504,7 @@ def _build_frame() -> SimpleNamespace:
         lm = scale
         if state[3] != 0:
             lm = intensity(prev_s[m], cur_s[m], scale, eps, prev_lam[m], zero_policy, range_policy)
-        lut[m, v] = map_value(v, lm)
+        lut[m, v] = table_value(v, lm, range_policy)
         if v == 0:
             lam[m] = lm
 
@@ -612,7 +612,7 @@ def _build_frame() -> SimpleNamespace:
         q = m // 4
         i = m % 4
         for v in range(lane, 256, bd):
-            val = map_value(v, lm)
+            val = table_value(v, lm, range_policy)
             lut[m, v] = val
             tab8[(q * 256 + v) * 4 + i] = val
             lut_set(row, v, int(val))

@@ -17,10 +17,11 @@ from . import swar as S
 from .registry import KernelTable
 
 __all__ = [
-    "GATHER_BLOCK", "GATHER_BLOCKS_PER_SM", "GATHER_MAPS", "KERNELS", "NAN", "RANGE_CLIP", "RANGE_WRAP", "RANGE_ZERO",
-    "ZERO_NAN", "ZERO_PREVIOUS", "ZERO_SCALE", "block_sync", "byte_perm", "intensity", "is_green_max", "load_row_word",
-    "load_word", "lookup4", "map_hist_add", "map_hist_zero", "map_value", "store_row_word", "store_word",
-    "strict_green", "tab_get", "tab_set", "transpose4", "vcmpgtu4", "vcmpltu4",
+    "GATHER_BLOCK", "GATHER_BLOCKS_PER_SM", "GATHER_MAPS", "KERNELS", "NAN", "RANGE_AS_GIVEN", "RANGE_BLACK",
+    "RANGE_CLIP", "RANGE_WRAP", "RANGE_ZERO", "ZERO_NAN", "ZERO_PREVIOUS", "ZERO_SCALE", "block_sync", "byte_perm",
+    "intensity", "is_green_max", "load_row_word", "load_word", "lookup4", "map_hist_add", "map_hist_zero",
+    "map_value", "range_lambda", "store_row_word", "store_word", "strict_green", "tab_get", "tab_set",
+    "table_value", "transpose4", "vcmpgtu4", "vcmpltu4",
 ]
 
 # -O3 for the CPU backend too (its default is -O2): loop unswitching and unrolling pay off in the per-byte loops
@@ -33,9 +34,11 @@ ZERO_PREVIOUS = 0  # the previous lambda of the same axis, else scale
 ZERO_SCALE = 1  # scale (r = 0)
 ZERO_NAN = 2  # undefined: NaN (the map is black and flagged invalid)
 # out-of-range policies (lambda outside [0, 255])
-RANGE_ZERO = 0  # the paper: "the deflection is at 0"
+RANGE_ZERO = 0  # lambda = 0 (whose map, Eq. 56, is I/2: not black)
 RANGE_CLIP = 1
 RANGE_WRAP = 2
+RANGE_BLACK = 3  # the paper's "the sensor map remains black": lambda is kept as computed, its table is all 0
+RANGE_AS_GIVEN = -1  # tables only (sensor_lut): Eq. 56 of the lambda as given, no range check
 
 
 @wp.func
@@ -55,14 +58,30 @@ def intensity(sp: wp.float64, sc: wp.float64, scale: wp.float64, eps: wp.float64
             lam = prev
     else:
         lam = scale * (wp.float64(1.0) - (sp - sc) / den)
+    return range_lambda(lam, range_policy)
+
+
+@wp.func
+def range_lambda(lam: wp.float64, range_policy: int) -> wp.float64:
+    """lambda under the out-of-range policy: outside [0, 255], 0 (zero), clamped (clip) or mod 256 (wrap); black
+    (and RANGE_AS_GIVEN) keep it, :func:`table_value` makes black's table 0. NaN passes through."""
     if lam < wp.float64(0.0) or lam > wp.float64(255.0):
         if range_policy == RANGE_CLIP:
             lam = wp.clamp(lam, wp.float64(0.0), wp.float64(255.0))
         elif range_policy == RANGE_WRAP:
             lam = lam - wp.float64(256.0) * wp.floor(lam / wp.float64(256.0))
-        else:
+        elif range_policy == RANGE_ZERO:
             lam = wp.float64(0.0)
     return lam
+
+
+@wp.func
+def table_value(v: int, lam: wp.float64, range_policy: int) -> wp.uint8:
+    """Entry v of lambda's Eq. 56 table under the out-of-range policy: 0 (a black map) under RANGE_BLACK for lambda
+    outside [0, 255], else :func:`map_value`."""
+    if range_policy == RANGE_BLACK and (lam < wp.float64(0.0) or lam > wp.float64(255.0)):
+        return wp.uint8(0)
+    return map_value(v, lam)
 
 
 @wp.func
@@ -243,9 +262,9 @@ def _build():
         out[i] = intensity(sp[i], sc[i], scale, eps, prev[i], zero_policy, range_policy)
 
     @wp.kernel(enable_backward=False)
-    def _lut(lam: wp.array(dtype=wp.float64), lut: wp.array2d(dtype=wp.uint8)):
+    def _lut(lam: wp.array(dtype=wp.float64), range_policy: int, lut: wp.array2d(dtype=wp.uint8)):
         m, v = wp.tid()
-        lut[m, v] = map_value(v, lam[m])
+        lut[m, v] = table_value(v, range_lambda(lam[m], range_policy), range_policy)
 
     @wp.kernel(enable_backward=False)
     def _gather_maps(image: wp.array(dtype=wp.uint8), lut: wp.array2d(dtype=wp.uint8),

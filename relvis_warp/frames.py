@@ -23,7 +23,7 @@ from .kernels import superimpose as _si
 
 DISPLAY_MODES = ("saturate", "mean")
 ZERO_POLICIES = {"previous": _sm.ZERO_PREVIOUS, "scale": _sm.ZERO_SCALE, "nan": _sm.ZERO_NAN}
-RANGE_POLICIES = {"zero": _sm.RANGE_ZERO, "clip": _sm.RANGE_CLIP, "wrap": _sm.RANGE_WRAP}
+RANGE_POLICIES = {"black": _sm.RANGE_BLACK, "zero": _sm.RANGE_ZERO, "clip": _sm.RANGE_CLIP, "wrap": _sm.RANGE_WRAP}
 
 
 def accumulator_dtype(k: int) -> np.dtype:
@@ -276,7 +276,7 @@ def _samples(name, value) -> np.ndarray:
     return host
 
 
-def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous", out_of_range: str = "zero",
+def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous", out_of_range: str = "black",
                      previous=None, eps: float = 1e-12, out=None, device=None):
     """Eq. 55: lambda per sensor axis from the samples at frames n-1 and n.
 
@@ -288,8 +288,10 @@ def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous",
         delta: the paper's working-range parameter (default 128: scale 1), positive.
         zero: when ``|s[n-1] + s[n]| < eps``: ``"previous"`` (``previous`` if given and finite, else scale),
             ``"scale"`` or ``"nan"``.
-        out_of_range: lambda outside [0, 255]: ``"zero"`` (the paper), ``"clip"`` or ``"wrap"`` (mod 256, so into
-            [0, 256); the table of Eq. 56 clamps its output to 255).
+        out_of_range: lambda outside [0, 255]: ``"black"`` (default, the paper's "the sensor map remains black":
+            lambda is returned as computed and its table, :func:`sensor_lut`, is all 0), ``"zero"`` (lambda = 0,
+            whose map is I/2, not black), ``"clip"`` or ``"wrap"`` (mod 256, so into [0, 256); the table of Eq. 56
+            clamps its output to 255).
         previous: the previous frame's lambda ``(..., A)`` for the ``"previous"`` policy.
         eps: the zero-denominator threshold.
         out: optional float64 output of the broadcast shape (on the launch device, contiguous).
@@ -324,7 +326,7 @@ def sensor_intensity(prev, cur, delta: float = 128.0, *, zero: str = "previous",
     return res.result()
 
 
-def sensor_intensities(samples, delta: float = 128.0, *, zero: str = "previous", out_of_range: str = "zero",
+def sensor_intensities(samples, delta: float = 128.0, *, zero: str = "previous", out_of_range: str = "black",
                        eps: float = 1e-12, out=None, device=None):
     """Eq. 55 along a sequence: lambda for each consecutive pair of ``samples``.
 
@@ -369,18 +371,27 @@ def _lambdas(lam) -> np.ndarray:
     return host
 
 
-def _fill_lut(lam: np.ndarray, lut: wp.array, device) -> None:
-    """The Eq. 56 tables of the host lambdas ``lam`` ``(M,)`` into the ``(M, 256)`` uint8 device array ``lut``."""
+def _range_code(out_of_range) -> int:
+    """The kernel code of a table's out-of-range policy (None: the lambda as given)."""
+    return _sm.RANGE_AS_GIVEN if out_of_range is None else _policy(out_of_range, RANGE_POLICIES, "out_of_range")
+
+
+def _fill_lut(lam: np.ndarray, lut: wp.array, device, rp: int) -> None:
+    """The Eq. 56 tables of the host lambdas ``lam`` ``(M,)`` under range policy code ``rp`` into the ``(M, 256)``
+    uint8 device array ``lut``."""
     if lam.size:
-        wp.launch(_sm.KERNELS[()].lut, dim=(lam.size, 256), inputs=[wp.array(lam, dtype=wp.float64, device=device),
-                                                                    lut], device=device)
+        wp.launch(_sm.KERNELS[()].lut, dim=(lam.size, 256),
+                  inputs=[wp.array(lam, dtype=wp.float64, device=device), rp, lut], device=device)
 
 
-def sensor_lut(lam, *, out=None, device=None):
+def sensor_lut(lam, *, out_of_range: str | None = "black", out=None, device=None):
     """The Eq. 56 table of each lambda: row m maps a byte value to its map value.
 
     Args:
         lam: lambda per map ``(M,)`` (a scalar is one map); NaN gives a table of zeros.
+        out_of_range: the policy of :func:`sensor_intensity` for a lambda outside [0, 255]: ``"black"`` (default:
+            a table of zeros, the paper's black map), ``"zero"``, ``"clip"``, ``"wrap"``; None: the table of the
+            lambda as given (Eq. 56 clamps its output to [0, 255]).
         out: optional ``(M, 256)`` uint8 output (on the launch device, contiguous).
         device: the launch device (default: ``lam``'s device, else :func:`relvis_warp.default_device`).
 
@@ -389,16 +400,17 @@ def sensor_lut(lam, *, out=None, device=None):
 
     Raises:
         TypeError: ``lam`` not numbers, ``out`` of another dtype.
-        ValueError: ``lam`` of more than one dimension, ``out`` of another shape or device.
+        ValueError: ``lam`` of more than one dimension, ``out`` of another shape or device, an unknown policy.
     """
+    rp = _range_code(out_of_range)
     host = _lambdas(lam)
     call = Call(device, {"lam": (lam, ())}, allow_int=("lam",))
     res = call.output((), dtype=np.uint8, out=out, batch=(host.size, 256))
-    _fill_lut(host, res.dev.reshape((host.size, 256)), call.device)
+    _fill_lut(host, res.dev.reshape((host.size, 256)), call.device, rp)
     return res.result()
 
 
-def sensor_map(image, lam, *, out=None, device=None):
+def sensor_map(image, lam, *, out_of_range: str | None = "black", out=None, device=None):
     """Eq. 56: one uint8 sensor map per lambda, each over all channels of ``image``.
 
     Args:
@@ -406,6 +418,7 @@ def sensor_map(image, lam, *, out=None, device=None):
         lam: lambda per map ``(M,)`` (e.g. the three axes of one sensor from :func:`sensor_intensity`, or the
             accelerometer, gyroscope, magnetometer and time axes together: one pass writes them all); read on the
             host.
+        out_of_range: as :func:`sensor_lut` (default ``"black"``: the map of a lambda outside [0, 255] is 0).
         out: optional ``(M, H, W, C)`` uint8 output (on the launch device, contiguous).
         device: the launch device (default: the image's device, else :func:`relvis_warp.default_device`).
 
@@ -414,12 +427,14 @@ def sensor_map(image, lam, *, out=None, device=None):
 
     Raises:
         TypeError: an image that is not uint8, ``lam`` not numbers, ``out`` of another dtype.
-        ValueError: a bad image shape, ``lam`` of more than one dimension, ``out`` of another shape or device.
+        ValueError: a bad image shape, ``lam`` of more than one dimension, ``out`` of another shape or device, an
+            unknown policy.
     """
+    rp = _range_code(out_of_range)
     img = Image("image", image, device=device)
     host = _lambdas(lam)
     lut = wp.empty((host.size, 256), dtype=wp.uint8, device=img.device)
-    _fill_lut(host, lut, img.device)
+    _fill_lut(host, lut, img.device, rp)
     return _apply(img, lut, out)
 
 
@@ -572,7 +587,9 @@ class FramePass:
 
     - ``N``: N_k of the k newest frames ``(H, W, C)`` (exact, :func:`accumulator_dtype`), as :class:`Superimposer`;
     - ``lam``: lambda per axis ``(M,)`` from the previous and current samples (Eq. 55, policies as
-      :func:`sensor_intensity`; the first frame of a stream, which has no previous sample, gets ``scale``);
+      :func:`sensor_intensity`; the first frame of a stream, which has no previous sample, gets ``scale``, whose table
+      under ``"black"`` is all 0 when it is outside [0, 255]); ``lut`` holds each axis's table (:func:`sensor_lut`
+      with the same ``out_of_range``);
     - ``maps``: ``(M, H, W, C)`` uint8 map images (Eq. 56), written only when ``write_maps`` is true;
     - ``view``: N_k's uint8 view ``(H, W, C)`` (exactly :func:`display` ``(N, k, display)``), only when
       ``write_view`` is true;
@@ -603,7 +620,7 @@ class FramePass:
     """
 
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, write_maps: bool = False, write_view: bool = False,
-                 delta: float = 128.0, zero: str = "previous", out_of_range: str = "zero", eps: float = 1e-12,
+                 delta: float = 128.0, zero: str = "previous", out_of_range: str = "black", eps: float = 1e-12,
                  display: str = "saturate", order: str = "bgr", threads: int | None = None, device=None,
                  _tiled_on_cpu: bool = False,
                  _block_dim: int | None = None, _blocks_per_sm: int | None = None, _replicas: int | None = None):

@@ -83,7 +83,7 @@ class PipelineConfig:
     maps: tuple[str, ...] = ("accel", "gyro", "mag", "time")
     delta: float = 128.0
     zero: str = "previous"
-    out_of_range: str = "zero"
+    out_of_range: str = "black"
     display: str = "saturate"
     order: str = "bgr"
     device: str | None = None

@@ -127,7 +127,7 @@ class FrameStream:
     """
 
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, delta: float = 128.0, zero: str = "previous",
-                 out_of_range: str = "zero", display: str = "saturate", order: str = "bgr",
+                 out_of_range: str = "black", display: str = "saturate", order: str = "bgr",
                  fast_threshold: int | None = None, batch: int = 32, keep_first: int = 0, view: bool = False,
                  graph: bool | None = None, threads: int | None = None, device=None):
         shape = tuple(int(s) for s in shape)

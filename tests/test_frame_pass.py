@@ -45,7 +45,9 @@ def run_chain(frames, samples, k, mode="saturate", g=1, **kw):
         lo = max(0, n + 1 - k)
         N = ref_superimpose(frames[lo:n + 1], n + 1 - lo)
         lam = np.full(m, scale) if n == 0 else lam_seq[n - 1]
-        maps = ref_map(frames[n], lam) if m else np.zeros((0,) + frames.shape[1:], np.uint8)
+        # lambda is already the policy's (the first frame's scale is not range-checked); black blackens its table
+        oor = "black" if kw.get("out_of_range", "black") == "black" else None
+        maps = ref_map(frames[n], lam, oor) if m else np.zeros((0,) + frames.shape[1:], np.uint8)
         view = ref_view(N, k, mode)
         out.append(dict(N=N, lam=lam, maps=maps, view=view, hist=bincounts(frames[n]), hist_N=bincounts(view),
                         map_hist=np.stack([bincounts(x) for x in maps]) if m else np.zeros((0,) + view.shape[-1:]
@@ -218,14 +220,17 @@ def test_fused_layouts(device, rng, path, shape, cfg):
     _run_and_compare(fp, frames, samples, k, mode)
 
 
-@pytest.mark.parametrize("case", ["decreasing", "nan", "wrap", "flat", "extremes", "uint32", "uint32_c3"])
+@pytest.mark.parametrize("case", ["decreasing", "black", "nan", "wrap", "flat", "extremes", "uint32", "uint32_c3"])
 @pytest.mark.parametrize("path", PATHS)
 def test_fused_special_tables_and_content(device, rng, path, case):
     """Tables that fall (the first frame's lambda = 128 / delta > 255), constant tables (NaN lambda), lambda wrapped
-    into [255, 256), single-valued and extreme frames, and the uint32 accumulator (k > 258)."""
+    into [255, 256), black tables (the default policy, lambda out of range), single-valued and extreme frames, and the
+    uint32 accumulator (k > 258)."""
     shape, k, m, kw, content = (13, 17, 3), 3, 6, {}, "random"
     if case == "decreasing":
-        kw = dict(delta=0.3)
+        kw = dict(delta=0.3, out_of_range="zero")
+    elif case == "black":
+        kw = dict(delta=0.4)  # scale 320: the first frame's tables are black too
     elif case == "nan":
         kw = dict(zero="nan")
     elif case == "wrap":

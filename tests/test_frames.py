@@ -19,12 +19,26 @@ def ref_superimpose(frames, k):
     return n
 
 
-def ref_map(image, lam):
-    """Eq. 56 with c = 1, float64, rounded half up."""
+def ref_range(lam, out_of_range):
+    """The out-of-range policy on one lambda (black and None keep it; NaN passes through)."""
+    if lam < 0 or lam > 255:
+        if out_of_range == "zero":
+            return 0.0
+        if out_of_range == "clip":
+            return min(max(lam, 0.0), 255.0)
+        if out_of_range == "wrap":
+            return lam % 256.0
+    return lam
+
+
+def ref_map(image, lam, out_of_range="black"):
+    """Eq. 56 with c = 1, float64, rounded half up, after the out-of-range policy; "black": a map of zeros for
+    lambda outside [0, 255] (None: Eq. 56 of lambda as given)."""
     i = image.astype(np.float64) / 255.0
     out = []
     for l in np.atleast_1d(lam):
-        if not np.isfinite(l):
+        l = ref_range(l, out_of_range)
+        if not np.isfinite(l) or (out_of_range == "black" and not 0 <= l <= 255):
             out.append(np.zeros(image.shape, np.uint8))
             continue
         ll = l / 255.0
@@ -36,7 +50,7 @@ def ref_map(image, lam):
     return np.stack(out)
 
 
-def ref_intensity(sp, sc, delta=128.0, zero="previous", out_of_range="zero", previous=np.nan, eps=1e-12):
+def ref_intensity(sp, sc, delta=128.0, zero="previous", out_of_range="black", previous=np.nan, eps=1e-12):
     scale = 128.0 / delta
     den = sp + sc
     if abs(den) < eps:
@@ -45,9 +59,7 @@ def ref_intensity(sp, sc, delta=128.0, zero="previous", out_of_range="zero", pre
         lam = previous if (zero == "previous" and np.isfinite(previous)) else scale
     else:
         lam = scale * (1 - (sp - sc) / den)
-    if lam < 0 or lam > 255:
-        lam = {"zero": 0.0, "clip": min(max(lam, 0.0), 255.0), "wrap": lam % 256.0}[out_of_range]
-    return lam
+    return ref_range(lam, out_of_range)
 
 
 def frames_for(rng, shape, t):
@@ -164,11 +176,50 @@ def test_intensity_reference(device, rng):
     sp = rng.normal(size=(200, 3))
     sc = rng.normal(size=(200, 3))
     for delta in (128.0, 1.0, 0.5):
-        for oor in ("zero", "clip", "wrap"):
+        for oor in ("black", "zero", "clip", "wrap"):
             lam = F.sensor_intensity(sp, sc, delta, out_of_range=oor, device=device)
             ref = np.vectorize(ref_intensity)(sp, sc, delta, "previous", oor)
             np.testing.assert_allclose(lam, ref, rtol=1e-14, atol=1e-12)
-            assert ((lam >= 0) & (lam < (256 if oor == "wrap" else 255.0 + 1e-12))).all()
+            if oor != "black":
+                assert ((lam >= 0) & (lam < (256 if oor == "wrap" else 255.0 + 1e-12))).all()
+    # black keeps the computed lambda, in range or not
+    np.testing.assert_allclose(F.sensor_intensity(sp, sc, 0.5, device=device),
+                               128 / 0.5 * (1 - (sp - sc) / (sp + sc)), rtol=1e-14, atol=1e-12)
+
+
+def test_range_policies_tables_reference(device, rng):
+    """Every out-of-range policy (and None: the lambda as given) on lambdas in and out of [0, 255]: the tables equal
+    the NumPy reference, black's are all 0 exactly where lambda leaves [0, 255]."""
+    lam = np.concatenate([rng.uniform(-600.0, 900.0, 40), rng.uniform(254.0, 257.0, 8), rng.uniform(0, 255, 8),
+                          [-1e-300, 0.0, 255.0, 255.5, 256.0, -1e9, 1e9, np.nan]])
+    lam = rng.permutation(lam)
+    v = np.arange(256, dtype=np.uint8)
+    for oor in ("black", "zero", "clip", "wrap", None):
+        out = wp.array(poison((lam.size, 256), np.uint8), dtype=wp.uint8, device=device)
+        lut = F.sensor_lut(lam, out_of_range=oor, out=out, device=device).numpy()
+        np.testing.assert_array_equal(lut, ref_map(v, lam, oor), err_msg=str(oor))
+        if oor == "black":
+            outside = ~((lam >= 0) & (lam <= 255))  # NaN included
+            assert (lut[outside] == 0).all() and (lut[~outside].max(axis=1) > 0).all()
+    assert (F.sensor_lut(lam, device=device) == F.sensor_lut(lam, out_of_range="black", device=device)).all()
+    with pytest.raises(ValueError, match="out_of_range: expected one of"):
+        F.sensor_lut(lam, out_of_range="saturate")
+
+
+def test_black_is_the_paper_example(device, rng):
+    """delta = 1 (scale 128): lambda_x and lambda_z leave the intensity spectrum and their maps "remain black" under
+    the default; "zero" gives the I/2 map of lambda = 0 instead."""
+    sp, sc = np.array([9.0, 0.5, -2.0]), np.array([-7.0, 0.45, 2.5])
+    lam = F.sensor_intensity(sp, sc, 1.0, device=device)
+    assert lam[0] < 0 and lam[2] > 255 and 0 <= lam[1] <= 255
+    img = rng.integers(0, 256, size=(9, 11, 3), dtype=np.uint8)
+    maps = F.sensor_map(img, lam, device=device)
+    assert (maps[0] == 0).all() and (maps[2] == 0).all()
+    np.testing.assert_array_equal(maps[1], ref_map(img, lam[1:2])[0])
+    lam0 = F.sensor_intensity(sp, sc, 1.0, out_of_range="zero", device=device)
+    assert lam0[0] == 0.0
+    np.testing.assert_array_equal(F.sensor_map(img, lam0, out_of_range="zero", device=device)[0],
+                                  ref_map(img, [0.0])[0])  # I/2, rounded: not black
 
 
 def test_intensity_paper_example_delta():
@@ -224,7 +275,7 @@ def test_lut_monotone_for_every_lambda(device):
     non-increasing above (lambda = 128 / delta on a stream's first frame is not range-checked), rounding included."""
     lam = np.concatenate([np.linspace(0.0, 300.0, 30001), np.geomspace(1e-9, 1e6, 4001),
                           [254.999999999, 255.0, 255.000000001, 256.0, np.nan, np.inf]])
-    d = np.diff(F.sensor_lut(lam, device=device).astype(int), axis=1)
+    d = np.diff(F.sensor_lut(lam, out_of_range=None, device=device).astype(int), axis=1)
     up, down = (d >= 0).all(axis=1), (d <= 0).all(axis=1)
     assert (up | down).all()
     assert up[lam <= 255].all() and down[lam >= 255].all()
