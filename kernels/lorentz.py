@@ -33,15 +33,52 @@ def _build(T):
     sfx = T.__name__
     nan_m44 = _COMMON[T].nan_m44
 
+    # below this |b|^2 the squares of the components near or under the smallest normal number lose digits
+    # (|b| < ~1e-19 in float32, ~1e-154 in float64 underflows to 0): speed() then scales first, as a hypot does
+    tiny_sq = T(2.0**-100) if T is wp.float32 else T(2.0**-900)
+
     @wp.func
-    def valid_beta(b: v3) -> wp.bool:
-        # NaN and inf fail the comparison, so one test covers every invalid case
-        return wp.dot(b, b) < one
+    def speed(b: v3) -> T:
+        """|b| without underflow: sqrt(b.b), or m sqrt((b/m).(b/m)) with m = max |b_i| where b.b is tiny."""
+        d = wp.dot(b, b)
+        if d < tiny_sq:
+            m = wp.max(wp.max(wp.abs(b[0]), wp.abs(b[1])), wp.abs(b[2]))
+            if m == zero:
+                return zero
+            s = b / m
+            return m * wp.sqrt(wp.dot(s, s))
+        return wp.sqrt(d)
 
     @wp.func
     def gamma_of_speed(bm: T) -> T:
         # (1 - |b|)(1 + |b|) keeps the digits that 1 - |b|^2 loses near |b| = 1 (cosh of the rapidity)
         return one / wp.sqrt((one - bm) * (one + bm))
+
+    if T is wp.float32:
+        @wp.func
+        def complement_sq(b: v3) -> T:
+            """1 - |b|^2, formed in float64 (the squares of float32 values are exact there): float32's rounding of
+            |b|^2 near 1 would cost up to a few % of Gamma for a general direction. NaN or <= 0 when invalid."""
+            x = wp.float64(b[0])
+            y = wp.float64(b[1])
+            z = wp.float64(b[2])
+            return T(wp.float64(1.0) - (x * x + y * y + z * z))
+    else:
+        @wp.func
+        def complement_sq(b: v3) -> T:
+            """1 - |b|^2 as (1 - |b|)(1 + |b|), which keeps the digits 1 - |b|^2 loses near |b| = 1."""
+            bm = speed(b)
+            return (one - bm) * (one + bm)
+
+    @wp.func
+    def valid_beta(b: v3) -> wp.bool:
+        # |b|^2 < 1, judged on the complement Gamma is formed from; NaN and inf fail the comparison
+        return complement_sq(b) > zero
+
+    @wp.func
+    def gamma_of_beta(b: v3) -> T:
+        """Gamma of a velocity (cosh of the rapidity); meaningful where valid_beta(b)."""
+        return one / wp.sqrt(complement_sq(b))
 
     @wp.func
     def log1p(x: T) -> T:
@@ -64,7 +101,7 @@ def _build(T):
         """Passive boost (Eq. 8) of one four-vector, without forming the matrix."""
         if not valid_beta(b):
             return v4(nan, nan, nan, nan)
-        g = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
+        g = gamma_of_beta(b)
         return boost_vec_pre(x, b, g, g * g / (one + g))
 
     @wp.func
@@ -72,7 +109,7 @@ def _build(T):
         """The general passive boost matrix tau_Gamma of Eq. 8."""
         if not valid_beta(b):
             return nan_m44()
-        g = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
+        g = gamma_of_beta(b)
         c = g * g / (one + g)
         # zero - g b keeps +0.0 (not -0.0) at b = 0, so beta = 0 is the identity bit for bit
         t0 = zero - g * b[0]
@@ -99,7 +136,7 @@ def _build(T):
         i, j, k, l = wp.tid()
         b = beta[i, j, k, l]
         if valid_beta(b):
-            out[i, j, k, l] = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
+            out[i, j, k, l] = gamma_of_beta(b)
         else:
             out[i, j, k, l] = nan
 
@@ -108,9 +145,10 @@ def _build(T):
         i, j, k, l = wp.tid()
         b = beta[i, j, k, l]
         if valid_beta(b):
-            bm = wp.sqrt(wp.dot(b, b))
-            # artanh(b) = 1/2 log((1+b)/(1-b)) = 1/2 log1p(2b/(1-b)); log1p keeps small speeds exact
-            out[i, j, k, l] = half * log1p(T(2.0) * bm / (one - bm))
+            bm = speed(b)
+            # artanh(b) = 1/2 log((1+b)/(1-b)) = 1/2 log1p(2b/(1-b)), 1 - b = (1 - b^2)/(1 + b) from the accurate
+            # complement; log1p keeps small speeds exact
+            out[i, j, k, l] = half * log1p(T(2.0) * bm * (one + bm) / complement_sq(b))
         else:
             out[i, j, k, l] = nan
 
@@ -163,7 +201,7 @@ def _build(T):
         n = out.shape[0]
         b = sign * beta[0, 0, 0, 0]
         ok = valid_beta(b)
-        g = gamma_of_speed(wp.sqrt(wp.dot(b, b)))
+        g = gamma_of_beta(b)
         c = g * g / (one + g)
         nanv = v4(nan, nan, nan, nan)
         i = int(t)
@@ -375,7 +413,7 @@ def _build(T):
         check_beta=_check_beta, check_speed=_check_speed, valid_beta=_valid_beta, valid_speed=_valid_speed,
         # helpers for other kernel modules
         boost_vec=boost_vec, boost_vec_pre=boost_vec_pre, boost_mat=boost_mat, gamma_of_speed=gamma_of_speed,
-        valid_beta_func=valid_beta,
+        gamma_of_beta=gamma_of_beta, speed=speed, valid_beta_func=valid_beta,
     )
 
 

@@ -98,7 +98,12 @@ def _of_velocity(kernel_name: str, beta, check: bool, return_valid: bool, out, d
 
 
 def lorentz_factor(beta, *, check: bool = True, return_valid: bool = False, out=None, device=None):
-    """Lorentz factor Gamma = 1 / sqrt(1 - |beta|^2) (Eq. 3), computed as 1 / sqrt((1-|b|)(1+|b|)).
+    """Lorentz factor Gamma = 1 / sqrt(1 - |beta|^2) (Eq. 3).
+
+    1 - |beta|^2 is formed as (1-|b|)(1+|b|) in float64 and in float64 arithmetic for float32 input (the squares
+    of float32 numbers are exact there), so Gamma keeps float32 precision up to |beta| = 1 - 1e-6 in any
+    direction (float32 arithmetic alone was off by up to 3 % there); |b| is scaled before it is squared, so tiny
+    velocities do not underflow.
 
     Args:
         beta: velocities v/c, shape ``(..., 3)``, float32 or float64; or one speed: a Python number or a 0-d

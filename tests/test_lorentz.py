@@ -762,3 +762,58 @@ def test_kernel_tables():
     assert mask.KERNELS.built() == mask.MASK_TYPES
     assert mask.KERNELS[wp.uint8].apply_mask is not mask.KERNELS[wp.float32].apply_mask
     assert set(mask.KERNELS[wp.float64].mask) == {wp.float32, wp.uint8}
+
+
+# -- the ends of the speed range ------------------------------------------------------------------
+
+def ref_speed(beta):
+    """|beta| in float64 without underflow: np.hypot twice."""
+    b = np.asarray(beta, np.float64)
+    return np.hypot(np.hypot(b[..., 0], b[..., 1]), b[..., 2])
+
+
+@pytest.mark.parametrize("scale", [1e-20, 1e-25, 1e-38, 1e-40, 1e-160, 1e-300, 1e-320])
+def test_small_velocities_do_not_underflow(device, dtype, rng, scale):
+    """|beta| is scaled before it is squared: the rapidity of a tiny velocity is |beta| (artanh(b) = b to the last
+    digit there), not 0, in any direction, down to the subnormal numbers of the dtype."""
+    if scale < np.finfo(dtype).smallest_subnormal * 1e3:
+        pytest.skip("below the dtype's range")
+    d = rng.normal(size=(64, 3))
+    d[:8, 1:] = 0.0  # single axes too
+    beta = (d * scale).astype(dtype)
+    out = poison((64,), dtype)
+    rv.rapidity(beta, out=out, device=device)
+    ref = ref_speed(beta)
+    assert (ref > 0).all()
+    # subnormal components carry fewer digits: compare against their own |beta| with a subnormal-aware atol
+    atol = 4 * np.finfo(dtype).smallest_subnormal
+    np.testing.assert_allclose(out.astype(np.float64), ref, rtol=8 * EPS[np.dtype(dtype).type], atol=atol)
+    g = poison((64,), dtype)
+    rv.lorentz_factor(beta, out=g, device=device)
+    assert (g == 1.0).all()
+    x = rng.normal(size=(64, 4)).astype(dtype)
+    np.testing.assert_allclose(rv.boost(x, beta, device=device), x, rtol=EPS[np.dtype(dtype).type])
+    assert rv.rapidity(np.array([1e-25, 0, 0], np.float32), device=device) == np.float32(1e-25)
+
+
+def test_gamma_near_light_speed_float32(device, rng):
+    """1 - |beta|^2 is formed in float64 inside the float32 kernels: Gamma of float32 velocities in general
+    directions up to |beta| = 1 - 1e-6 (Gamma ~ 700) within 4 float32 ulps of the float64 Gamma of the same inputs
+    (float32's own rounding of |beta|^2 cost up to a few %)."""
+    d = rng.normal(size=(20000, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    speed = 1.0 - np.geomspace(1e-6, 1e-2, 20000)
+    beta = (d * speed[:, None]).astype(np.float32)
+    b64 = beta.astype(np.float64)
+    ok = np.sum(b64**2, axis=-1) < 1.0  # the float32 inputs themselves: rounding may push a few to |beta| >= 1
+    beta = beta[ok]
+    ref = 1.0 / np.sqrt(1.0 - np.sum(beta.astype(np.float64) ** 2, axis=-1))
+    out = poison(ref.shape, np.float32)
+    rv.lorentz_factor(beta, out=out, device=device)
+    rel = np.abs(out / ref - 1.0)
+    assert rel.max() < 4 * EPS[np.float32], rel.max()
+    # the boost's time row carries the same Gamma, the rapidity its artanh
+    m = rv.boost_matrix(beta[:500], device=device)
+    np.testing.assert_allclose(m[:, 0, 0], ref[:500], rtol=4 * EPS[np.float32])
+    chi = rv.rapidity(beta[:500], device=device)
+    np.testing.assert_allclose(np.cosh(chi.astype(np.float64)), ref[:500], rtol=1e-4)
