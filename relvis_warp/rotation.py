@@ -176,8 +176,11 @@ def temporal_angles(psi, theta, phi, beta, *, check: bool = True, out=None, devi
 def rotation4d_factored(psi, theta, phi, beta, *, check: bool = True, out=None, device=None):
     """Eq. 29, a named approximation of Eq. 28: R_1,4 ~ R_1,3^2 R_zeta(psi tau, theta tau, phi tau).
 
-    It equals Eq. 28 (with :func:`temporal_angles`) only where the factors commute; tests measure the
-    deviation instead of asserting equality.
+    It differs from Eq. 28 (with :func:`temporal_angles`) at every non-zero angle, even for a single axis at
+    beta = 0: the paper's derivation of Eq. 29 uses the zeta-plane rotation R_z(psi_tau) of R_zeta as if it were
+    the spatial R_z(psi), so at rest Eq. 28 is R_z(psi) R_zeta,z(psi) while Eq. 29 is R_z(psi)^2, a spectral-norm
+    difference of 2 sin(|psi| / 2) (0.52 at 30 degrees, 2 at 180). Over |beta| < 0.9 and angles in [-pi, pi] the
+    median deviation is about 1.9. Use :func:`rotation4d` for Eq. 28 itself.
 
     Args:
         psi, theta, phi: radians ``(...)``.

@@ -319,3 +319,23 @@ def test_temporal_angles_out_and_error_bound_kinds(device, rng):
     assert one.shape == () and one == rv.small_angle_error_bound([0.1], [0.2], [0.3], [[0.5, 0.0, 0.0]])[0]
     with pytest.raises(ValueError, match="beta"):
         rv.small_angle_error_bound(*angles, np.zeros((n, 4)))
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_factored_eq29_differs_on_one_axis_at_rest(device, dtype, rng, axis):
+    """Eq. 29 is not Eq. 28 even for a single axis at beta = 0: tau = 0 makes Eq. 28 R(psi) R_zeta(psi) (R_zeta
+    turns a zeta plane) and Eq. 29 R(psi)^2 (the spatial plane twice), so they differ by the spectral norm of
+    R_zeta(psi) - R(psi), two rotations by psi of disjoint planes: 2 sin(|psi| / 2), at every non-zero angle."""
+    n = 200
+    a = rng.uniform(-np.pi, np.pi, n).astype(dtype)
+    a[0] = 0.0
+    angles = [np.zeros(n, dtype) for _ in range(3)]
+    angles[axis] = a
+    beta = np.zeros((n, 3), dtype)
+    f = rv.rotation4d_factored(*angles, beta, device=device).astype(np.float64)
+    exact = rv.rotation4d(*angles, *np.moveaxis(rv.temporal_angles(*angles, beta, device=device), -1, 0),
+                          device=device).astype(np.float64)
+    dev = np.linalg.norm(f - exact, ord=2, axis=(1, 2))
+    atol = 1e-12 if dtype == np.float64 else 2e-6
+    np.testing.assert_allclose(dev, 2 * np.abs(np.sin(a.astype(np.float64) / 2)), rtol=0, atol=atol)
+    assert dev[0] == 0 and (dev[1:] > 0).all()
