@@ -467,3 +467,19 @@ def test_cpu_bands_any_thread_count(rng, cpu_threads, shape):
         want = ((g > maps[..., 0]) & (g > maps[..., 2])).reshape(3, -1).mean(-1)
         np.testing.assert_allclose(F.green_ratio(maps, "bgr" if shape[2] == 3 else "bgra", device="cpu"), want,
                                    rtol=0, atol=0)
+
+
+def test_map_values_never_below_lambda(device):
+    """Under the normalised reading of Eq. 56 (I, lambda / 255 in [0, 1], relativistic addition) every map value is
+    >= lambda, and one within a bin of lambda (<= lambda + 1) exists only for lambda in {0..3, 253..255} (exactly
+    lambda only for {0, 1, 255}): a map histogram's peak can sit at lambda only there, not in general."""
+    lam = np.arange(256.0)
+    lut = F.sensor_lut(lam, device=device).astype(int)
+    ref = ref_map(np.arange(256, dtype=np.uint8), lam).astype(int)
+    np.testing.assert_array_equal(lut, ref)
+    assert (lut >= lam[:, None]).all()
+    near = [int(x) for x in lam if (lut[int(x)] <= x + 1).any()]
+    assert near == [0, 1, 2, 3, 253, 254, 255]
+    assert [int(x) for x in lam if (lut[int(x)] == x).any()] == [0, 1, 255]
+    fine = np.linspace(0.0, 255.0, 2551)  # non-integer lambdas too: nothing below lambda - 1/2 after rounding
+    assert (F.sensor_lut(fine, device=device) >= np.floor(fine + 0.5)[:, None]).all()
