@@ -51,9 +51,8 @@ autodoc_default_options = {"members": True, "member-order": "bysource", "show-in
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
 autodoc_preserve_defaults = True
-# Optional dependencies that a module imports lazily are not needed; these are imported at module level by
-# modules that are documented but whose extras a docs build does not install.
-autodoc_mock_imports = ["PyNvVideoCodec", "torch"]
+# No mocked imports: every documented module imports without its optional extras (they are imported lazily), and
+# a mocked torch would make the modules that probe for it believe it is installed.
 
 # napoleon: Google-style docstrings (``Args:``, ``Returns:``, ``Raises:``).
 napoleon_google_docstring = True
