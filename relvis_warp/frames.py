@@ -673,6 +673,20 @@ class FramePass:
         TypeError: ``k`` not an integer.
         ValueError: a bad ``shape``, ``k < 1``, ``n_maps`` outside 0..16, an unknown ``display``, ``order``,
             policy or ``device``, a bad ``delta`` or ``threads``.
+
+    Examples:
+        >>> import numpy as np
+        >>> import relvis_warp as rv
+        >>> fp = rv.FramePass((4, 6, 3), k=2, n_maps=1, device="cpu")
+        >>> frame = np.zeros((4, 6, 3), np.uint8)
+        >>> frame[..., 1] = 200  # a green frame
+        >>> for s in (1.0, 1.0, 1.2):  # one sensor axis, one sample a frame
+        ...     fp.update(frame, np.array([s]))
+        >>> r = fp.results()
+        >>> r["hist"].shape, int(r["hist"][1, 200]), r["map_hist"].shape, r["green"].tolist()
+        ((3, 256), 24, (1, 3, 256), [24])
+        >>> np.round(r["lam"], 3).tolist()
+        [1.091]
     """
 
     def __init__(self, shape, k: int = 2, *, n_maps: int = 0, write_maps: bool = False, write_view: bool = False,
