@@ -234,6 +234,20 @@ class BandLaunches:
 
     Raises:
         Nothing: the launches were validated when they were recorded.
+
+    Examples:
+        >>> import relvis_warp as rv
+        >>> import warp as wp
+        >>> from relvis_warp.kernels.superimpose import KERNELS, STATE_SIZE
+        >>> from relvis_warp.parallel import BandLaunches
+        >>> _ = rv.default_device()  # Warp started quietly
+        >>> states = [wp.full(STATE_SIZE, 7, dtype=wp.int32, device="cpu") for _ in range(2)]
+        >>> reset = KERNELS[()].window_reset
+        >>> bands = BandLaunches([[wp.launch(reset, dim=1, inputs=[s], device="cpu", record_cmd=True)]
+        ...                       for s in states])  # one band a state
+        >>> bands.launch()
+        >>> [s.numpy().tolist() for s in states]
+        [[0, 0, 0], [0, 0, 0]]
     """
 
     def __init__(self, launches: Sequence[Sequence]):

@@ -40,9 +40,7 @@ def test_every_public_class_has_an_example():
             obj = getattr(mod, attr)
             if isinstance(obj, type) and obj.__module__ == name and ">>>" not in (obj.__doc__ or ""):
                 missing.append(f"{name}.{attr}")
-    assert sorted(set(missing) - {"relvis_warp.batch.runner.VideoWorker",
-                                  "relvis_warp.bench.harness.Baseline", "relvis_warp.bench.harness.Context",
-                                  "relvis_warp.bench.harness.Spec", "relvis_warp.parallel.BandLaunches"}) == []
+    assert sorted(missing) == []
 
 
 @pytest.mark.parametrize("name", WITH_EXAMPLES)

@@ -188,6 +188,21 @@ class VideoWorker:
 
     Raises:
         Nothing: a failed warm-up only costs the first video its kernel loading.
+
+    Examples:
+        Ray Data builds one per worker; called directly it is a plain object (a missing file is a failed row):
+
+        >>> import json, tempfile
+        >>> from dataclasses import asdict
+        >>> import numpy as np
+        >>> from relvis_warp.batch import resolve_inputs
+        >>> from relvis_warp.batch.runner import VideoWorker
+        >>> (job,) = resolve_inputs(["/nonexistent/clip.mp4"])
+        >>> w = VideoWorker(tempfile.mkdtemp(), {"device": "cpu", "plots": False}, run_id="r1")
+        >>> res = w({"job": np.array([json.dumps(asdict(job))], dtype=object)})
+        >>> row = json.loads(res["result"][0])
+        >>> row["status"], row["error"]
+        ('failed', '/nonexistent/clip.mp4: no such file or directory')
     """
 
     def __init__(self, out: str, config: dict, run_id: str, backend: str = "auto", frame_time: str = "frame_mid",

@@ -118,6 +118,17 @@ class Context:
 
     Raises:
         Nothing beyond what the interpreter raises (the fields are not validated).
+
+    Examples:
+        >>> import warp as wp
+        >>> import relvis_warp as rv
+        >>> from relvis_warp.bench.harness import Context
+        >>> _ = rv.default_device()
+        >>> rows = []
+        >>> ctx = Context(device=wp.get_device("cpu"), quick=True, repeats=3, warmup=1, graphs=False,
+        ...               baselines=True, cache=None, facts={}, emit=rows.append)
+        >>> ctx.cuda
+        False
     """
 
     device: object  # wp.Device
@@ -212,6 +223,14 @@ class Baseline:
 
     Raises:
         Nothing beyond what the interpreter raises (:func:`measure` reads ``kind``).
+
+    Examples:
+        >>> import numpy as np
+        >>> from relvis_warp.bench.harness import Baseline
+        >>> x, M = np.ones((8, 4)), np.eye(4)
+        >>> b = Baseline("numpy x @ M.T", lambda i: x @ M.T, "host", "NumPy")
+        >>> b.kind, b.step(0).shape
+        ('host', (8, 4))
     """
 
     name: str
@@ -241,6 +260,23 @@ class Spec:
 
     Raises:
         Nothing beyond what the interpreter raises.
+
+    Examples:
+        >>> import numpy as np
+        >>> import warp as wp
+        >>> import relvis_warp as rv
+        >>> from relvis_warp.bench.harness import Baseline, Context, Spec, measure
+        >>> x, beta = np.ones((1000, 4)), np.array([0.6, 0.0, 0.0])
+        >>> out, L = np.empty_like(x), rv.boost_matrix(beta)
+        >>> ctx = Context(device=wp.get_device("cpu"), quick=True, repeats=3, warmup=1, graphs=False,
+        ...               baselines=True, cache=None, facts={}, emit=print)
+        >>> spec = Spec(kernel="boost", size="1K", n=1000, shape=x.shape, dtype="float64", nbytes=2 * x.nbytes,
+        ...             step=lambda i: rv.boost(x, beta, out=out, device="cpu"), ring=1,
+        ...             working_set=2 * x.nbytes,
+        ...             baseline=Baseline("numpy x @ L.T", lambda i: x @ L.T, "host", "NumPy"))
+        >>> row = measure(ctx, spec)
+        >>> row["kernel"], row["impl"], row["baseline"], row["timing"]
+        ('boost', 'relvis', 'numpy x @ L.T', 'perf_counter')
     """
 
     kernel: str
