@@ -1,6 +1,6 @@
 """Camera intrinsics and projections (Eq. 49-54) as Warp kernels, float32 and float64.
 
-K = [[fx, gamma, u0], [0, fy, v0], [0, 0, 1]] with fx = F / px, fy = F / py (Eq. 49-50, CONVENTIONS.md);
+K = [[fx, gamma, u0], [0, fy, v0], [0, 0, 1]] with fx = F / px, fy = F / py (Eq. 49-50, docs/conventions.md);
 M = K [R | T] (Eq. 51). Four-vectors are ``[zeta, x, y, z]``; the intrinsics act on the spatial part only,
 so a 3x3 K extends to the four-vector as ``K4 = diag(1, K)`` (the temporal component passes through): this
 is the project's reading of the paper's ``K . chi`` in Eq. 51-54 (docs/equations.md, "Camera").

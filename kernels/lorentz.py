@@ -1,6 +1,6 @@
 """Lorentz factors and boosts (Eq. 3-10) as Warp kernels, float32 and float64.
 
-Layout (CONVENTIONS.md): four-vectors ``[zeta, x, y, z]``, metric (+,-,-,-), c = 1.
+Layout (docs/conventions.md): four-vectors ``[zeta, x, y, z]``, metric (+,-,-,-), c = 1.
 ``boost_matrix`` is the paper's passive tau_Gamma (Eq. 8); ``sign = -1`` gives the active boost.
 Every kernel runs over a 4-D batch launch (see ``relvis_warp._arrays``); invalid velocities
 (|beta| >= 1 or not finite) give NaN outputs instead of raising, so the kernels are graph-safe.
@@ -92,7 +92,7 @@ def _build(T):
     def boost_vec_pre(x: v4, b: v3, g: T, c: T) -> v4:
         """``boost_vec`` given Gamma ``g`` and ``c = g g / (1 + g)`` of a valid velocity b (set-up hoisted)."""
         bx = b[0] * x[1] + b[1] * x[2] + b[2] * x[3]
-        # spatial block delta_ij + Gamma^2/(1+Gamma) b_i b_j: exact identity at b = 0 (CONVENTIONS.md)
+        # spatial block delta_ij + Gamma^2/(1+Gamma) b_i b_j: exact identity at b = 0 (docs/conventions.md)
         k = c * bx - g * x[0]
         return v4(g * (x[0] - bx), x[1] + k * b[0], x[2] + k * b[1], x[3] + k * b[2])
 

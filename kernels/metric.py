@@ -1,7 +1,7 @@
 """Cross-dimensional metric (Eq. 37-47) as Warp kernels, float32 and float64.
 
 A point is the four-vector ``p = [S, X, Y, Z] = [zeta e_zeta, x e_x, y e_y, z e_z]`` (the project's
-``[zeta, x, y, z]`` order, CONVENTIONS.md), the coordinates already multiplied by their e-coefficients.
+``[zeta, x, y, z]`` order, docs/conventions.md), the coordinates already multiplied by their e-coefficients.
 The six commutative paths (Table 1, Fig. 12) are the factors of Eq. 47 in the printed order; each is the
 0/+-1 pattern of Eq. 37 with its columns scaled by ``p``:
 

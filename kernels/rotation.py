@@ -6,7 +6,7 @@ components a and b: ``M[a,a] = M[b,b] = cos``, ``M[a,b] = -s sin``, ``M[b,a] = s
 ``s`` read off Eq. 27 as printed. The zeta-plane rotations are circular, as printed (they keep the
 Euclidean norm of R^4, not the Minkowski interval).
 
-The scalar tau_Gamma of Eq. 19-33 is Gamma |beta| = sinh(rapidity) (CONVENTIONS.md).
+The scalar tau_Gamma of Eq. 19-33 is Gamma |beta| = sinh(rapidity) (docs/conventions.md).
 """
 
 from types import SimpleNamespace

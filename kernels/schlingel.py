@@ -1,6 +1,6 @@
 """Schlingel diagram (Eq. 11-16, Fig. 2-5) as Warp kernels, float32 and float64.
 
-A four-vector ``[zeta, x, y, z]`` (CONVENTIONS.md, c = 1, zeta = c t in metres) is projected onto the six
+A four-vector ``[zeta, x, y, z]`` (docs/conventions.md, c = 1, zeta = c t in metres) is projected onto the six
 coordinate planes of the Schlingel diagram in one pass. Output row r of the ``(6, 2)`` block is plane
 E_{r+1}; its two columns are the plane's axes in the order the paper's span lists them (Eq. 11-16),
 given here as indices into ``[zeta, x, y, z]``:

@@ -1,7 +1,7 @@
 """Sensor intensities (Eq. 55) and sensor maps (Eq. 56) as Warp kernels.
 
 Eq. 55, per axis, from consecutive samples s[n-1], s[n]:  r = (s[n-1] - s[n]) / (s[n-1] + s[n]),
-lambda = scale * (1 - r), scale = 128 / delta (the paper's delta_max / 2; CONVENTIONS.md).
+lambda = scale * (1 - r), scale = 128 / delta (the paper's delta_max / 2; docs/conventions.md).
 
 Eq. 56 on normalised intensities (c = 1): I = I_n / 255, l = lambda / 255, I_s = (I + l) / 2,
 Lambda_t = (I_s + l) / (1 + I_s l), output round(255 Lambda_t) (half up) as uint8. For a fixed lambda this

@@ -1,7 +1,7 @@
 """Superimposition (Eq. 48) as Warp kernels: exact integer sums of absolute frame differences.
 
 N_0 = 0 and N_i = |max(I_{i-1}, I_i) - min(I_{i-1}, I_i)| + N_{i-1} per pixel and channel, and
-max(a, b) - min(a, b) = |a - b|. "N_K" is K frames superimposed, K - 1 differences (CONVENTIONS.md).
+max(a, b) - min(a, b) = |a - b|. "N_K" is K frames superimposed, K - 1 differences (docs/conventions.md).
 
 Frames are flat byte arrays (H * W * C contiguous bytes; the layout does not matter to an elementwise
 sum). Every kernel here is a *row kernel*: thread ``t`` handles bytes ``start + [t * chunk, (t+1) * chunk)``,

@@ -1,6 +1,6 @@
 """Camera intrinsics and projections (Eq. 49-54), batched over leading dimensions.
 
-Conventions (CONVENTIONS.md, "Camera"; docs/equations.md):
+Conventions (docs/conventions.md, "Camera"; docs/equations.md):
 
 * ``K = [[fx, gamma, u0], [0, fy, v0], [0, 0, 1]]`` with ``fx = F / px``, ``fy = F / py`` (Eq. 49-50): F the
   focal length in metres, px, py the pixel pitch in metres, u0, v0 the optical centre in pixels, gamma the skew.

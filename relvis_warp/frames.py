@@ -27,7 +27,8 @@ RANGE_POLICIES = {"black": _sm.RANGE_BLACK, "zero": _sm.RANGE_ZERO, "clip": _sm.
 
 
 def accumulator_dtype(k: int) -> np.dtype:
-    """The dtype of N_k: uint16 holds k - 1 differences of 255 exactly up to k = 258; uint32 beyond (CONVENTIONS.md).
+    """The dtype of N_k: uint16 holds k - 1 differences of 255 exactly up to k = 258, uint32 beyond
+    (docs/conventions.md).
 
     Args:
         k: frames superimposed (an int; not validated here).

@@ -1,6 +1,6 @@
 """Lorentz factors, rapidities and boosts (Eq. 3-10), batched over leading dimensions.
 
-Conventions (CONVENTIONS.md, docs/equations.md): c = 1, four-vectors ``[zeta, x, y, z]`` with
+Conventions (docs/conventions.md, docs/equations.md): c = 1, four-vectors ``[zeta, x, y, z]`` with
 zeta = c t in metres, metric (+,-,-,-), velocities beta = v/c as ``(..., 3)`` (:func:`lorentz_factor` and
 :func:`rapidity` also take one speed: a Python number or a 0-d array). Boosts are
 *passive* (the paper's tau_Gamma, Eq. 8: coordinates seen from a frame moving with velocity beta);

@@ -1,6 +1,6 @@
 """The cross-dimensional metric (Eq. 37-47): path matrices, characteristic polynomials, Eq. 47's product.
 
-Conventions (CONVENTIONS.md, docs/equations.md):
+Conventions (docs/conventions.md, docs/equations.md):
 
 * A point is ``(..., 4)`` as ``[S, X, Y, Z] = [zeta e_zeta, x e_x, y e_y, z e_z]`` (the project's
   ``[zeta, x, y, z]`` order), the coordinates already multiplied by the paper's e-coefficients, because the

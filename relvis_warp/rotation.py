@@ -1,6 +1,6 @@
 """4D rotations (Eq. 27-32), 4D translation (Eq. 19-22) and the DoF-extended four-vector (Eq. 33).
 
-Conventions (CONVENTIONS.md, docs/equations.md): index order ``[zeta, x, y, z]``; angles in radians;
+Conventions (docs/conventions.md, docs/equations.md): index order ``[zeta, x, y, z]``; angles in radians;
 Eq. 27's matrices (printed in ``(x, y, z, zeta)`` order) are permuted to the library's order.
 The zeta-plane rotations are circular, as printed: they keep the Euclidean norm of R^4, not the
 Minkowski interval. The scalar tau_Gamma is Gamma |beta| = sinh(rapidity), so the temporal angles

@@ -1,6 +1,6 @@
 """The Schlingel diagram (Eq. 11-16, Fig. 2-5) and the degrees of freedom per dimension (Eq. 34-36).
 
-Conventions (CONVENTIONS.md, docs/equations.md): c = 1, four-vectors ``[zeta, x, y, z]`` with zeta = c t
+Conventions (docs/conventions.md, docs/equations.md): c = 1, four-vectors ``[zeta, x, y, z]`` with zeta = c t
 in metres (Eq. 2). The Schlingel diagram's axes zeta, x*, y*, z* are the dual bases of Eq. 11-16 paired
 one-to-one (Kronecker delta) with zeta, x, y, z, so a point's Schlingel coordinates are its four-vector
 components and its place on plane E_k is the pair of components that spans E_k:

@@ -1,6 +1,6 @@
 """IMU logs: one in-memory layout, :class:`ImuLog`, and readers for the recording formats the project meets.
 
-After loading, every log is SI with int64 nanosecond timestamps (CONVENTIONS.md, "Units and layout"):
+After loading, every log is SI with int64 nanosecond timestamps (docs/conventions.md, "Units and layout"):
 ``t_ns`` strictly increasing, ``gyro`` in rad/s, ``accel`` in m/s^2 (gravity included, as recorded), ``mag``
 in tesla, each ``(N, 3)`` float64 or ``None`` when the file has no such sensor.
 

@@ -9,7 +9,7 @@ For frame n at IMU time ``t_n`` (:func:`align`):
   predecessor; its interval is empty (``start[0] == stop[0]``, the first sample at or after ``t_0``). So
   ``(stop - start).sum()`` is the number of samples in ``[t_0, t_{N-1})``.
 * ``values[n]`` are the chosen axes interpolated linearly at ``t_n``: these are Eq. 55's ``s[n]`` (and
-  ``values[n-1]`` its ``s[n-1]``), CONVENTIONS.md "Sensor intensity".
+  ``values[n-1]`` its ``s[n-1]``), docs/conventions.md "Sensor intensity".
 * ``in_range[n]``: ``t_n`` lies in the log's closed time range ``[t_imu[0], t_imu[-1]]``. Outside it the values
   are NaN; nothing is extrapolated.
 * ``largest_gap_ns[n]``: the longest interval between consecutive IMU samples that overlaps
