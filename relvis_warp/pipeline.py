@@ -39,7 +39,7 @@ from .io.imu import ImuLog
 from .io.sync import StreamAligner, align
 from .io.video import FrameSource
 from .parallel import cpu_threads
-from .records import GROUPS, RecordWriter, columns, video_id
+from .records import GROUPS, RecordWriter, columns, lock_folder, unlock_folder, video_id
 from .stream import FrameStream
 
 __all__ = ["LOCK", "OUTPUTS", "Pipeline", "PipelineConfig", "RunSummary", "Terminated", "run_video", "versions"]
@@ -253,35 +253,12 @@ class Pipeline:
         return axes
 
     def _open_out(self):
-        """Make the output folder and take its lock (``.relvis.lock`` holding this process's pid): a second run into
-        the same folder is refused while the first lives; a lock left by a dead process is taken over."""
-        out = self.config.out
-        try:
-            os.makedirs(out, exist_ok=True)
-        except OSError as e:
-            raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
-        lock = os.path.join(out, LOCK)
-        for _ in range(2):
-            try:
-                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                pid = _lock_pid(lock)
-                if pid is not None and pid != os.getpid() and _alive(pid):
-                    raise InputError(f"output directory {out!r} is in use by another run (pid {pid}); wait for it "
-                                     f"or choose another --out") from None
-                _remove(lock)  # stale: its process is gone
-                continue
-            except OSError as e:
-                raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
-            with os.fdopen(fd, "w") as f:
-                f.write(f"{os.getpid()}\n")
-            self._lock = lock
-            return
-        raise InputError(f"output directory {out!r}: cannot take its lock {lock}")
+        """Make the output folder and take its lock (``.relvis.lock``, :func:`~relvis_warp.records.lock_folder`)."""
+        self._lock = lock_folder(self.config.out, LOCK, "run", "; wait for it or choose another --out")
 
     def _release(self):
         if getattr(self, "_lock", None):
-            _remove(self._lock)
+            unlock_folder(self._lock)
             self._lock = None
 
     # -- the run ----------------------------------------------------------------------------------
@@ -893,24 +870,6 @@ def _remove(path: str) -> None:
         os.remove(path)
     except FileNotFoundError:
         pass
-
-
-def _lock_pid(path: str) -> int | None:
-    try:
-        with open(path) as f:
-            return int(f.read().strip() or -1)
-    except (OSError, ValueError):
-        return None
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _check_memory(shape, k: int, device) -> None:

@@ -306,4 +306,78 @@ def _plain(v):
     return v.item() if isinstance(v, np.generic) else v
 
 
-__all__ = ["GROUPS", "ROW_GROUP_ROWS", "RecordWriter", "columns", "schema", "video_id"]
+__all__ = ["GROUPS", "ROW_GROUP_ROWS", "RecordWriter", "columns", "lock_folder", "schema", "unlock_folder",
+           "video_id"]
+
+
+def lock_folder(out: str, name: str, what: str = "run", hint: str = "") -> str:
+    """Make an output folder and take its lock: a file ``name`` holding this process's pid. A second writer into
+    the same folder is refused while the first lives; a lock left by a dead process is taken over.
+
+    Args:
+        out: the output folder (made if absent).
+        name: the lock file's name inside it (e.g. ``".relvis.lock"``).
+        what: what holds the folder, for the message ("run", "batch").
+        hint: appended to the refusal, e.g. "; wait for it or choose another --out".
+
+    Returns:
+        The lock's path (give it to :func:`unlock_folder`).
+
+    Raises:
+        InputError: the folder cannot be written, or a live process holds its lock.
+    """
+    from .errors import InputError
+
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
+    lock = os.path.join(out, name)
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            pid = _lock_pid(lock)
+            if pid is not None and pid != os.getpid() and _alive(pid):
+                raise InputError(f"output directory {out!r} is in use by another {what} (pid {pid}){hint}") from None
+            unlock_folder(lock)  # stale: its process is gone
+            continue
+        except OSError as e:
+            raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{os.getpid()}\n")
+        return lock
+    raise InputError(f"output directory {out!r}: cannot take its lock {lock}")
+
+
+def unlock_folder(lock: str) -> None:
+    """Remove a lock taken by :func:`lock_folder` (one already gone is fine).
+
+    Args:
+        lock: its path.
+
+    Raises:
+        Nothing.
+    """
+    try:
+        os.remove(lock)
+    except FileNotFoundError:
+        pass
+
+
+def _lock_pid(path: str) -> int | None:
+    try:
+        with open(path) as f:
+            return int(f.read().strip() or -1)
+    except (OSError, ValueError):
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

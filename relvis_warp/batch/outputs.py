@@ -20,6 +20,7 @@ import os
 import shutil
 
 from ..errors import InputError
+from ..records import lock_folder, unlock_folder
 
 __all__ = ["FRAMES", "LOCK", "PART", "STATUSES", "VIDEOS", "VIDEO_COLUMNS", "WORK", "acquire", "open_dataset",
            "part_path", "publish_frames", "read_videos", "release", "remove_partition", "write_videos"]
@@ -192,8 +193,7 @@ def open_dataset(out: str):
 
 
 def acquire(out: str) -> str:
-    """Take the output folder's batch lock (a file holding this process's pid); a lock of a dead process is taken
-    over.
+    """Take the output folder's batch lock (:func:`relvis_warp.records.lock_folder`, ``.relvis-batch.lock``).
 
     Args:
         out: the batch's output folder (made if absent).
@@ -204,30 +204,7 @@ def acquire(out: str) -> str:
     Raises:
         InputError: the folder cannot be written, or another live batch holds it.
     """
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
-    lock = os.path.join(out, LOCK)
-    for _ in range(2):
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            try:
-                with open(lock) as f:
-                    pid = int(f.read().strip() or -1)
-            except (OSError, ValueError):
-                pid = -1
-            if pid > 0 and pid != os.getpid() and _alive(pid):
-                raise InputError(f"output directory {out!r} is in use by another batch (pid {pid})") from None
-            release(lock)
-            continue
-        except OSError as e:
-            raise InputError(f"output directory {out!r} cannot be written: {e.strerror or e}") from None
-        with os.fdopen(fd, "w") as f:
-            f.write(f"{os.getpid()}\n")
-        return lock
-    raise InputError(f"output directory {out!r}: cannot take its lock {lock}")
+    return lock_folder(out, LOCK, "batch")
 
 
 def release(lock: str) -> None:
@@ -242,17 +219,6 @@ def release(lock: str) -> None:
     Raises:
         Nothing (a lock already gone is fine).
     """
-    try:
-        os.remove(lock)
-    except FileNotFoundError:
-        pass
+    unlock_folder(lock)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
