@@ -23,7 +23,8 @@ from ..errors import InputError
 from ..records import lock_folder, unlock_folder
 
 __all__ = ["FRAMES", "LOCK", "PART", "STATUSES", "VIDEOS", "VIDEO_COLUMNS", "WORK", "acquire", "open_dataset",
-           "part_path", "publish_frames", "read_videos", "release", "remove_partition", "write_videos"]
+           "part_path", "publish_frames", "read_videos", "release", "remove_partition", "stage_frames",
+           "staged_path", "write_videos"]
 
 FRAMES = "frames"
 VIDEOS = "videos.parquet"
@@ -56,21 +57,38 @@ def part_path(out: str, vid: str) -> str:
     return os.path.join(out, FRAMES, f"video_id={vid}", PART)
 
 
-def publish_frames(out: str, vid: str, frames_parquet: str, run_id: str) -> int:
-    """Put a finished run's ``frames.parquet`` into the dataset: its columns and a ``video_id`` column, written in the
-    run's staging folder and renamed into the partition (the file replaced whole, or not at all).
+def staged_path(out: str, vid: str) -> str:
+    """Where a worker leaves a video's finished partition file for the driver to publish (under ``_work``, which a
+    dataset scan ignores).
 
     Args:
         out: the batch's output folder.
         vid: the video's id.
-        frames_parquet: the run's finished ``frames.parquet`` (removed once published).
+
+    Returns:
+        ``DIR/_work/<vid>.parquet``.
+
+    Raises:
+        Nothing.
+    """
+    return os.path.join(out, WORK, vid + ".parquet")
+
+
+def stage_frames(out: str, vid: str, frames_parquet: str, run_id: str) -> int:
+    """Turn a finished run's ``frames.parquet`` into the video's partition file (its columns and a ``video_id``
+    column) at :func:`staged_path`, for :func:`publish_frames`.
+
+    Args:
+        out: the batch's output folder.
+        vid: the video's id.
+        frames_parquet: the run's finished ``frames.parquet`` (removed once staged).
         run_id: the batch run's id (kept in the file's schema metadata).
 
     Returns:
-        The rows published.
+        The rows staged.
 
     Raises:
-        OSError: the file cannot be read, written or renamed.
+        OSError: the file cannot be read or written.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -85,13 +103,29 @@ def publish_frames(out: str, vid: str, frames_parquet: str, run_id: str) -> int:
     meta = dict(table.schema.metadata or {})
     meta[b"batch_run_id"] = run_id.encode()
     table = table.replace_schema_metadata(meta)
-    tmp = os.path.join(os.path.dirname(frames_parquet), "." + PART + ".partial")
-    pq.write_table(table, tmp, row_group_size=ROW_GROUP_ROWS)
-    dest = part_path(out, vid)
-    os.makedirs(os.path.dirname(dest), exist_ok=True)
-    os.replace(tmp, dest)
+    pq.write_table(table, staged_path(out, vid), row_group_size=ROW_GROUP_ROWS)
     os.remove(frames_parquet)
     return table.num_rows
+
+
+def publish_frames(out: str, vid: str) -> None:
+    """Rename a staged partition file into the dataset (the file replaced whole, or not at all). The driver does
+    this when the video's row reaches it, so the dataset never holds a video that ``videos.parquet`` does not
+    record as done or partial, whatever happens to a worker or to the driver.
+
+    Args:
+        out: the batch's output folder.
+        vid: the video's id.
+
+    Returns:
+        None.
+
+    Raises:
+        OSError: the staged file is missing or cannot be renamed.
+    """
+    dest = part_path(out, vid)
+    os.makedirs(os.path.dirname(dest), exist_ok=True)
+    os.replace(staged_path(out, vid), dest)
 
 
 def remove_partition(out: str, vid: str) -> None:

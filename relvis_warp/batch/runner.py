@@ -2,9 +2,10 @@
 
 The plan: ``ray.data.from_items`` (one block per video, so a lost block loses one video) ->
 ``map_batches(VideoWorker, batch_size=1)`` on an actor pool of ``workers`` actors (one task in flight each; Ray
-Data's backpressure feeds them) -> the driver iterates the results as they finish and rewrites ``videos.parquet``
-after each. Each actor initialises Warp, loads the kernels (a three-frame warm-up run) and sets its CPU threads
-once, then runs :func:`relvis_warp.pipeline.run_video` per video (:func:`process_video`).
+Data's backpressure feeds them) -> the driver iterates the results as they finish, renames each finished video's
+staged file into the dataset and rewrites ``videos.parquet`` after each. Each actor initialises Warp, loads the
+kernels (a three-frame warm-up run) and sets its CPU threads once, then runs :func:`relvis_warp.pipeline.run_video`
+per video (:func:`process_video`).
 
 Failures: a video that cannot be read, decoded or aligned is a ``failed`` row returned by the actor (the others go
 on). A worker process that dies mid-video is restarted by Ray (``max_restarts=-1``) and the video retried up to
@@ -43,6 +44,7 @@ from .outputs import (
     read_videos,
     release,
     remove_partition,
+    stage_frames,
     write_videos,
 )
 
@@ -104,7 +106,8 @@ def _now() -> str:
 
 def process_video(job: dict, out: str, config: dict, *, run_id: str, backend: str = "auto",
                   frame_time: str = "frame_mid", fault: str | None = None) -> dict:
-    """One video of a batch: ``relvis run``'s path into a staging folder, its records published into the dataset.
+    """One video of a batch: ``relvis run``'s path into a staging folder, its records staged as the video's
+    partition file (:func:`~relvis_warp.batch.outputs.stage_frames`; the driver publishes it when the row arrives).
 
     Args:
         job: a :class:`~relvis_warp.batch.inputs.Job` as a dict.
@@ -157,13 +160,11 @@ def process_video(job: dict, out: str, config: dict, *, run_id: str, backend: st
         if summary.interrupted:
             row.update(status="pending", error="interrupted")
         elif summary.frames and os.path.exists(frames):
-            row["frames"] = publish_frames(out, vid, frames, run_id)
+            row["frames"] = stage_frames(out, vid, frames, run_id)  # the driver publishes it
             clean = summary.error is None and summary.stopped == "end of stream"
             row.update(status="done" if clean else "partial", error=summary.error)
         else:
             row["error"] = summary.error or "no frames"
-    if row["status"] == "failed":
-        remove_partition(out, vid)
     row["fps"] = row["frames"] / row["seconds"] if row["seconds"] > 0 else 0.0
     row["finished"] = _now()
     if os.path.isdir(stage):  # summary.json and plots, beside the dataset
@@ -388,7 +389,8 @@ def run_batch(jobs: list[Job], out: str, config: PipelineConfig, *, backend: str
                                 "attempts": 0, "imu": j.imu, "frames_csv": j.frames_csv, "run_id": run_id,
                                 "options": opts}
             todo.append(j)
-        for j in todo:
+        for j in todo:  # a video to (re)do has no partition until its new row arrives
+            remove_partition(out, j.video_id)
             with contextlib.suppress(FileNotFoundError):
                 os.remove(os.path.join(out, WORK, j.video_id + ".attempts"))
         write_videos(out, rows.values())
@@ -405,11 +407,12 @@ def run_batch(jobs: list[Job], out: str, config: PipelineConfig, *, backend: str
 
 
 def _tidy(out: str, todo) -> None:
-    """The attempt counters of finished videos and an empty staging folder go; an interrupted video's stay."""
+    """The attempt counters and unpublished staged files of this batch's videos go, then an empty staging folder."""
     work = os.path.join(out, WORK)
     for j in todo:
-        with contextlib.suppress(FileNotFoundError):
-            os.remove(os.path.join(work, j.video_id + ".attempts"))
+        for name in (j.video_id + ".attempts", j.video_id + ".parquet"):
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(os.path.join(work, name))
     with contextlib.suppress(OSError):
         os.rmdir(work)
 
@@ -447,6 +450,8 @@ def _execute(todo, out, config, rows, opts, result, *, backend, frame_time, work
                                          frame_time=frame_time, workers=workers, cpus=per, gpus=gpus, retries=retries,
                                          fault=fault):
                     row["options"] = opts
+                    if row["status"] in ("done", "partial"):
+                        publish_frames(out, row["video_id"])
                     rows[row["video_id"]] = row
                     got.add(row["video_id"])
                     n += 1
@@ -463,7 +468,6 @@ def _execute(todo, out, config, rows, opts, result, *, backend, frame_time, work
                         r = rows[j.video_id]
                         r.update(status="failed", attempts=tries, finished=_now(),
                                  error=f"the worker process died while processing it ({tries} attempt(s))")
-                        remove_partition(out, j.video_id)
                         failed += 1
                         n += 1
                     else:
@@ -482,13 +486,6 @@ def _execute(todo, out, config, rows, opts, result, *, backend, frame_time, work
                 term.flush()
             if started:
                 ray.shutdown()
-    if result.stopped != "end":
-        # a worker may have published a video whose row never reached the driver: the table is the truth, so the
-        # dataset holds exactly the done and partial rows (the rerun redoes the others)
-        for vid, r in rows.items():
-            if r["status"] not in ("done", "partial"):
-                remove_partition(out, vid)
-        write_videos(out, rows.values())
 
 
 def _dataset_pass(jobs, out, cfg, *, run_id, backend, frame_time, workers, cpus, gpus, retries, fault):
