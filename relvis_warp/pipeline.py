@@ -464,8 +464,9 @@ class Pipeline:
                 run.last_corr = (m.p1, m.p2, vp, host, rec["frame"])
             else:
                 rec["matches"] = 0
-                rec.update({"vp_found": False, "vp_x": None, "vp_y": None, "vp_residual_px": None, "vp_lines": 0,
-                            "vp_inliers": 0, "vp_reason": "no earlier frame yet"})
+                rec.update({"vp_found": False, "vp_x": None, "vp_y": None, "vp_residual_px": None,
+                            "vp_sigma_px": None, "vp_confidence": None, "vp_lines": 0, "vp_inliers": 0,
+                            "vp_moving": 0, "vp_reason": "no earlier frame yet"})
 
     def _loop(self, items, run: _Run, progress, total, t_start, order: str):
         cfg, s = self.config, self.summary

@@ -87,13 +87,21 @@ def columns(*, axes, channels, imu: bool, host_detectors=(), fast: dict | None =
                     "parameters of relvis_warp.features.DEFAULT_PARAMS)"))
     if correspondence:
         out += [("matches", "int64", False, "", "matches between this frame and the one corr_gap frames before"),
-                ("vp_found", "bool", False, "", "a vanishing point (focus of expansion) was found"),
-                ("vp_x", "float64", True, "px", "vanishing point, image column (null when not found)"),
+                ("vp_found", "bool", False, "", "a vanishing point (focus of expansion) was found: the flow "
+                 "supports one (relvis_warp.correspondence.vanishing_point's model choice)"),
+                ("vp_x", "float64", True, "px", "vanishing point, image column (null when not found; may lie "
+                 "outside the image)"),
                 ("vp_y", "float64", True, "px", "vanishing point, image row (null when not found)"),
                 ("vp_residual_px", "float64", True, "px", "RMS distance of the inlier flow lines from the point"),
+                ("vp_sigma_px", "float64", True, "px", "1-sigma radius of the point: sqrt of its covariance's "
+                 "trace, the RMS of its radial error (null when not found)"),
+                ("vp_confidence", "float64", True, "share", "share (0 to 1) of the moving matched pairs that agree "
+                 "on the point (null when not found)"),
                 ("vp_lines", "int64", False, "", "flow lines used"),
                 ("vp_inliers", "int64", False, "", "inlier flow lines"),
-                ("vp_reason", "string", True, "", "why no point was found (null when found)")]
+                ("vp_moving", "int64", False, "", "matched pairs that moved more than the match noise floor"),
+                ("vp_reason", "string", True, "", "why no point was found (null when found): 'too few moving "
+                 "points', 'static camera' or 'no consistent focus', then ': ' and the figures")]
     out.append(("k", "int64", False, "frames", "frames superimposed so far: min(frame + 1, k) (Eq. 48)"))
     if fast is not None:
         what = f"Warp FAST-9 (OpenCV's keypoints), threshold {fast['threshold']}, non-max suppression on"

@@ -15,7 +15,13 @@ from .._arrays import to_numpy
 from ..errors import InputError
 from .matching import read_pairs
 
-__all__ = ["VanishingPoint", "flow_lines", "line_sigma", "read_vp", "vanishing_point"]
+__all__ = ["REASONS", "VanishingPoint", "flow_lines", "line_sigma", "read_vp", "vanishing_point"]
+
+REASONS = ("too few moving points", "static camera", "no consistent focus")
+"""Why :func:`vanishing_point` found no point: each :attr:`VanishingPoint.reason` starts with one of these (then
+``": "`` and the figures)."""
+
+WEDGES = 16  # vanishing_point's sector: wedges of 22.5 degrees around the point
 
 
 @dataclass
@@ -29,8 +35,16 @@ class VanishingPoint:
         inliers: ``(N,)`` bool over the input correspondences (all False when not found).
         n_lines: the usable lines (finite, displacement >= ``min_disp``).
         n_inliers: the lines used for ``point``.
-        reason: why not found (``""`` when found).
+        reason: why not found (``""`` when found): one of :data:`REASONS`, then ``": "`` and the figures.
         params: the parameters used.
+        covariance: ``(2, 2)`` float64 covariance of ``point`` (px^2), or None when not found.
+        sigma: the 1-sigma radius of ``point``, ``sqrt(trace(covariance))`` (px: the RMS of its radial error), or
+            None when not found.
+        confidence: the share of the moving pairs that agree on the point (0 to 1), or None where no point was
+            fitted.
+        sector: the angle (degrees, 0 to 360) around the point that the agreeing moving pairs cover (the wedges of
+            ``360 / WEDGES`` degrees that hold at least 3 and 5 % of them), or None where no point was fitted.
+        n_moving: the pairs that moved more than the match noise floor.
 
     Each argument is kept as the attribute of the same name.
 
@@ -55,6 +69,16 @@ class VanishingPoint:
     n_inliers: int
     reason: str = ""
     params: dict = field(default_factory=dict)
+    covariance: np.ndarray | None = None
+    sigma: float | None = None
+    confidence: float | None = None
+    sector: float | None = None
+    n_moving: int = 0
+
+    @property
+    def code(self) -> str:
+        """The reason's code, one of :data:`REASONS` (``""`` when found)."""
+        return self.reason.split(":", 1)[0]
 
     def as_record(self, prefix: str = "vp_") -> dict:
         """A flat, NaN-free dict for a table row.
@@ -62,16 +86,19 @@ class VanishingPoint:
         Args:
             prefix: put before every key.
         Returns:
-            ``{prefix + key: value}`` for ``found`` (bool), ``x``, ``y``, ``residual_px`` (float pixels, None when
-            not found), ``lines``, ``inliers`` (int) and ``reason`` (str).
+            ``{prefix + key: value}`` for ``found`` (bool), ``x``, ``y``, ``residual_px``, ``sigma_px`` (float
+            pixels), ``confidence`` (float 0 to 1; these five None when not found), ``lines``, ``inliers``,
+            ``moving`` (int) and ``reason`` (str).
         Raises:
             Nothing beyond what converting the fields to Python numbers raises.
         """
         x, y = (float(self.point[0]), float(self.point[1])) if self.found else (None, None)
         return {f"{prefix}found": bool(self.found), f"{prefix}x": x, f"{prefix}y": y,
                 f"{prefix}residual_px": None if self.residual is None else float(self.residual),
+                f"{prefix}sigma_px": float(self.sigma) if self.found else None,
+                f"{prefix}confidence": float(self.confidence) if self.found else None,
                 f"{prefix}lines": int(self.n_lines), f"{prefix}inliers": int(self.n_inliers),
-                f"{prefix}reason": self.reason}
+                f"{prefix}moving": int(self.n_moving), f"{prefix}reason": self.reason}
 
 
 def read_vp(vp) -> np.ndarray | None:
@@ -151,17 +178,30 @@ def line_sigma(x, mid, L, tol_px, sigma_px):
     return np.sqrt(tol_px ** 2 + 2.0 * (sigma_px * r / L) ** 2)
 
 
+def _sector(pts, x) -> float:
+    """The angle (degrees) around ``x`` that ``pts`` cover: the ``WEDGES`` equal wedges holding at least 3 of them and
+    5 % of them (so that a few stray matches at a mover's edge do not widen a compact group)."""
+    ang = np.arctan2(pts[:, 1] - x[1], pts[:, 0] - x[0])
+    counts = np.bincount(((ang + np.pi) / (2.0 * np.pi) * WEDGES).astype(np.int64) % WEDGES, minlength=WEDGES)
+    return float(np.sum(counts >= max(3.0, 0.05 * len(pts))) * 360.0 / WEDGES)
+
+
 def vanishing_point(p1, p2=None, *, min_disp: float = 0.5, tol_px: float = 1.0, sigma_px: float = 0.25,
                     threshold: float = 3.0, weights: str = "length", iterations: int = 256, seed: int = 0,
-                    max_distance: float = 1e5, min_inliers: int = 2) -> VanishingPoint:
-    """The focus of expansion: a robust least-squares intersection of the lines through each correspondence.
+                    max_distance: float = 1e5, min_inliers: int = 2, motion_px: float | None = None,
+                    min_moving: int = 10, min_confidence: float = 0.5, min_sector: float = 112.5,
+                    static_share: float = 0.5) -> VanishingPoint:
+    """The focus of expansion: a robust least-squares intersection of the lines through each correspondence, found
+    only where the flow supports one.
 
-    Each correspondence (p1_i -> p2_i) of displacement length L_i >= ``min_disp`` px gives the line
+    **The lines.** Each correspondence (p1_i -> p2_i) of displacement length L_i >= ``min_disp`` px gives the line
     ``n_i . x = c_i`` (n_i its unit normal, c_i = n_i . p1_i). The perpendicular distance of a line from a point x,
     d_i = |n_i . x - c_i|, has the standard deviation ``s_i = sqrt(tol_px^2 + 2 (sigma_px r_i / L_i)^2)``: the
     point's own tolerance plus the direction error of a line through two points with ``sigma_px`` position noise
     each, extrapolated over the distance r_i from the line's midpoint to x. So a line's weight grows with its
-    length: a long displacement has a well-defined direction. Method:
+    length: a long displacement has a well-defined direction.
+
+    **The fit.**
 
     1. RANSAC: intersections of line pairs (drawn with probability proportional to L_i; every pair when there are
        few), scored by the summed length L_i of the lines with d_i <= ``threshold`` s_i (a score that does not
@@ -172,10 +212,42 @@ def vanishing_point(p1, p2=None, *, min_disp: float = 0.5, tol_px: float = 1.0, 
        lines with d_i <= ``threshold`` s_i and recomputing s_i and b_i at the new point until it is stable (at
        most 50 rounds).
 
-    Degenerate data gives ``found=False`` with a reason, never an exception or NaN: fewer than 2 usable lines
-    (no features, one feature, zero displacement), all lines parallel (the vanishing point is at infinity) or all
-    on one line (collinear: any point of it fits), fewer than ``min_inliers`` consistent lines, or a point
-    farther than ``max_distance`` px from the lines.
+    **The uncertainty.** The covariance of the point is ``max(1, chi2 / (k - 2)) A^-1`` with
+    ``A = sum w_i n_i n_i^T`` and ``chi2 = sum w_i d_i^2`` over the k inlier lines: the least-squares covariance
+    under the noise model above, scaled up where the residuals are larger than that model says (never down).
+    :attr:`VanishingPoint.sigma` is its 1-sigma radius ``sqrt(trace)``, the RMS of the radial error in pixels.
+    It describes independent errors of the lines; errors shared by many lines (a tracker's bias over large
+    displacements) are not in it, so it is best between nearby frames.
+
+    **The model choice.** A point is reported only where the flow supports a focus of expansion; otherwise
+    ``found`` is False and :attr:`VanishingPoint.reason` starts with one of :data:`REASONS`:
+
+    * A pair *moves* when its displacement exceeds the match noise floor ``motion_px`` (default
+      ``max(min_disp, 3 sqrt(2) sigma_px)``, three standard deviations of the difference of two noisy positions).
+      Pairs that do not move fit the zero-motion model and also every focus (a point at infinity or at the focus
+      does not move), so only the moving pairs are evidence for a focus. The background is *still* when at least
+      ``static_share`` of the (at least ``min_moving``) matched pairs do not move.
+    * ``"too few moving points"``: fewer than ``min_moving`` pairs move and the background is not still (few
+      matches).
+    * ``"static camera"``: the background is still and the moving pairs are independent movers, not ego-motion:
+      fewer than ``min_moving`` of them, no point on which ``min_confidence`` of them agree, or a point that the
+      agreeing moving pairs see from one side only: they cover less than ``min_sector`` degrees around it (a car
+      or a walker is one compact group; a translating camera's flow radiates from its focus of expansion to all
+      sides). The covered angle counts the 22.5 degree wedges around the point (``WEDGES``) that hold at least 3
+      and 5 % of the agreeing moving pairs. A camera that only rotates is this case too once its rotation is removed
+      (:func:`~relvis_warp.correspondence.derotate`): without translation there is no focus of expansion.
+    * ``"no consistent focus"``: enough pairs move but no point explains them: the lines are parallel or
+      collinear, fewer than ``min_inliers`` or less than ``min_confidence`` of the moving pairs agree, the point
+      lies farther than ``max_distance`` px, or its 1-sigma radius exceeds its distance from the inlier lines
+      (nearly parallel lines: the direction of the point is known, not its distance).
+
+    The flow is taken as given. The focus of expansion of the camera's translation needs the rotation removed
+    first (:func:`~relvis_warp.correspondence.derotate`, with the gyroscope's or the truth's rotation). A panning
+    camera's raw flow is not a focus of expansion: near the optical axis it looks like a sideways translation, so
+    the result is either ``"no consistent focus"`` or a point far outside the image in the pan direction with a
+    large :attr:`~VanishingPoint.sigma`; derotated, it is ``"static camera"``.
+
+    Degenerate data gives ``found=False`` with a reason, never an exception or NaN.
 
     Args:
         p1: ``(N, 2)`` t1 positions (pixels), or with ``p2=None`` an ``(N, 2, 2)`` array or a
@@ -190,33 +262,70 @@ def vanishing_point(p1, p2=None, *, min_disp: float = 0.5, tol_px: float = 1.0, 
         seed: RANSAC's random generator (the result is deterministic).
         max_distance: the farthest (px) the point may lie from the nearest line midpoint.
         min_inliers: the fewest consistent lines (at least 2).
+        motion_px: the match noise floor (px, >= 0): a pair moves when its displacement exceeds it; None for
+            ``max(min_disp, 3 sqrt(2) sigma_px)``.
+        min_moving: the fewest moving pairs that can show a focus (>= 2).
+        min_confidence: the smallest share of the moving pairs that must agree on the point (0 to 1).
+        min_sector: with a still background, the smallest angle (degrees, 0 to 360) around the point that the
+            agreeing moving pairs must span.
+        static_share: the share of static pairs (0 to 1) from which the background counts as still.
     Returns:
-        :class:`VanishingPoint` (point, residual, inlier mask over the N input pairs). The residual is the RMS
-        perpendicular distance (px) of the inlier lines from the point, weighted by w_i (so it is the figure of the
-        well-determined lines; a short line far away is an inlier with a large distance and a small weight).
+        :class:`VanishingPoint` (point, covariance, residual, inlier mask over the N input pairs, confidence). The
+        residual is the RMS perpendicular distance (px) of the inlier lines from the point, weighted by w_i (so it
+        is the figure of the well-determined lines; a short line far away is an inlier with a large distance and a
+        small weight).
     Raises:
-        InputError: ``weights`` not ``"length"`` or ``"uniform"``; ``tol_px``, ``sigma_px`` or ``threshold``
-            out of range; correspondences of another shape (:func:`~relvis_warp.correspondence.matching.read_pairs`).
+        InputError: ``weights`` not ``"length"`` or ``"uniform"``; ``tol_px``, ``sigma_px``, ``threshold``,
+            ``motion_px``, ``min_moving``, a share or ``min_sector`` out of range; correspondences of another
+            shape (:func:`~relvis_warp.correspondence.matching.read_pairs`).
     """
     P1, P2 = read_pairs(p1, p2)
     N = len(P1)
     prm = {"min_disp": min_disp, "tol_px": tol_px, "sigma_px": sigma_px, "threshold": threshold,
            "weights": weights, "iterations": iterations, "seed": seed, "max_distance": max_distance,
-           "min_inliers": min_inliers}
+           "min_inliers": min_inliers, "motion_px": motion_px, "min_moving": min_moving,
+           "min_confidence": min_confidence, "min_sector": min_sector, "static_share": static_share}
     if weights not in ("length", "uniform"):
         raise InputError(f"weights: expected 'length' or 'uniform', got {weights!r}")
     tol, sig, thr = float(tol_px), float(sigma_px), float(threshold)
     if not (tol > 0 and sig >= 0 and thr > 0):
         raise InputError(f"tol_px > 0, sigma_px >= 0, threshold > 0 expected, got {tol_px}, {sigma_px}, {threshold}")
+    floor = max(float(min_disp), 3.0 * np.sqrt(2.0) * sig) if motion_px is None else float(motion_px)
+    if not floor >= 0:
+        raise InputError(f"motion_px: expected >= 0 pixels, got {motion_px}")
+    if int(min_moving) < 2:
+        raise InputError(f"min_moving: expected at least 2, got {min_moving}")
+    for name, v in (("min_confidence", min_confidence), ("static_share", static_share)):
+        if not 0.0 <= float(v) <= 1.0:
+            raise InputError(f"{name}: expected a share in [0, 1], got {v}")
+    if not 0.0 <= float(min_sector) <= 360.0:
+        raise InputError(f"min_sector: expected degrees in [0, 360], got {min_sector}")
     none = np.zeros(N, bool)
+    finite = np.all(np.isfinite(P1), axis=1) & np.all(np.isfinite(P2), axis=1)
+    n_f = int(finite.sum())
+    disp = np.hypot(*(P2 - P1).T)
+    moving = finite & (disp > floor)
+    n_mov = int(moving.sum())
+    n_static = n_f - n_mov
+    still = n_f >= int(min_moving) and n_static >= float(static_share) * n_f
+    what_moved = f"{n_mov} of {n_f} matched pairs moved more than {floor:.2f} px"
 
-    def fail(reason, n_lines):
-        return VanishingPoint(False, None, None, none.copy(), int(n_lines), 0, reason, prm)
+    def fail(code, detail, n_lines, extra=None):
+        return VanishingPoint(False, None, None, none.copy(), int(n_lines), 0, f"{code}: {detail}", prm,
+                              n_moving=n_mov, **(extra or {}))
+
+    def no_evidence(detail, n_lines, extra=None):
+        """The moving pairs show no focus: a still background says static camera, else no consistent focus."""
+        if still:
+            return fail("static camera", f"{what_moved}; {detail}", n_lines, extra)
+        return fail("no consistent focus", detail, n_lines, extra)
+
+    if n_mov < int(min_moving):
+        code = "static camera" if still else "too few moving points"
+        return fail(code, f"{what_moved} (at least {int(min_moving)} needed)", 0)
 
     n, c, L, usable = flow_lines(P1, P2, float(min_disp))
     idx = np.flatnonzero(usable)
-    if len(idx) < 2:
-        return fail(f"fewer than 2 lines with a displacement >= {min_disp:g} px ({len(idx)} of {N} pairs)", len(idx))
     n, c, L = n[idx], c[idx], L[idx]
     mid = 0.5 * (P1[idx] + P2[idx])
     x0, _ = _solve(n, c, L)
@@ -224,7 +333,7 @@ def vanishing_point(p1, p2=None, *, min_disp: float = 0.5, tol_px: float = 1.0, 
         # every normal is (anti)parallel: parallel lines, or one line
         spread = np.ptp(c * np.sign(n @ n[0]))
         what = "collinear (all on one line)" if spread <= tol else "parallel (the vanishing point is at infinity)"
-        return fail(f"the lines are {what}", len(idx))
+        return fail("no consistent focus", f"the lines are {what}", len(idx))
 
     def weight(x):
         s = line_sigma(x, mid, L, tol, sig)
@@ -271,13 +380,34 @@ def vanishing_point(p1, p2=None, *, min_disp: float = 0.5, tol_px: float = 1.0, 
             break
         inl = new
     inl, d, w, wr = consistent(x)
-    if inl.sum() < max(2, int(min_inliers)):
-        return fail(f"fewer than {max(2, int(min_inliers))} lines agree on one point ({int(inl.sum())} of {k})", k)
+    m_in = int(inl.sum())
+    if m_in < max(2, int(min_inliers)):
+        return no_evidence(f"fewer than {max(2, int(min_inliers))} lines agree on one point ({m_in} of {k})", k)
+    A = np.einsum("i,ij,ik->jk", w[inl], n[inl], n[inl])
     if _solve(n[inl], c[inl], w[inl])[0] is None:
-        return fail("the consistent lines are parallel or collinear", k)
+        return no_evidence("the consistent lines are parallel or collinear", k)
     if not np.all(np.isfinite(x)) or np.min(np.hypot(*(mid - x).T)) > float(max_distance):
-        return fail(f"the intersection lies farther than {max_distance:g} px (at infinity)", k)
-    resid = float(np.sqrt(np.sum(w[inl] * d[inl] ** 2) / np.sum(w[inl])))
+        return fail("no consistent focus", f"the intersection lies farther than {max_distance:g} px (at infinity)", k)
     mask = none.copy()
     mask[idx[inl]] = True
-    return VanishingPoint(True, x, resid, mask, k, int(inl.sum()), "", prm)
+    conf = float((mask & moving).sum() / n_mov)
+    chi2 = float(np.sum(w[inl] * d[inl] ** 2))
+    # never more precise than the stated noise: the chi-square only scales the covariance up
+    cov = np.linalg.inv(A) * max(1.0, chi2 / (m_in - 2) if m_in > 2 else 1.0)
+    radius = float(np.sqrt(max(np.trace(cov), 0.0)))
+    sector = _sector(P1[mask & moving], x)
+    diag = {"confidence": conf, "sector": sector}
+    if conf < float(min_confidence):
+        return no_evidence(f"{conf:.0%} of the moving pairs agree on one point ({float(min_confidence):.0%} needed)",
+                           k, diag)
+    if still and sector < float(min_sector):
+        return fail("static camera", f"{what_moved}; the moving pairs that agree span {sector:.0f} deg around "
+                    f"the point ({float(min_sector):g} needed): independent movers", k, diag)
+    cloud = mid[inl]
+    centre = cloud.mean(axis=0)
+    reach = float(np.hypot(*(x - centre))) + float(np.sqrt(np.mean(np.sum((cloud - centre) ** 2, axis=1))))
+    if radius > reach:
+        return fail("no consistent focus", f"the lines are nearly parallel: the point's 1-sigma radius "
+                    f"({radius:.3g} px) exceeds its distance from the lines ({reach:.3g} px)", k, diag)
+    resid = float(np.sqrt(np.sum(w[inl] * d[inl] ** 2) / np.sum(w[inl])))
+    return VanishingPoint(True, x, resid, mask, k, m_in, "", prm, covariance=cov, sigma=radius, n_moving=n_mov, **diag)
