@@ -124,6 +124,8 @@ def test_vanishing_point_degenerate(case, rng):
         p1, p2 = np.array([[0.0, 0.0], [0.0, 0.0]]), np.array([[3.0, 4.0], [3.0, 4.0]])
     vp = C.vanishing_point(p1, p2)
     assert vp.found is False and vp.point is None and vp.residual is None and vp.reason
+    want = {"zero_displacement": "static camera", "collinear": "no consistent focus", "parallel": "no consistent focus"}
+    assert vp.code == want.get(case, "too few moving points"), vp.reason
     assert vp.inliers.shape == (len(p1),) and not vp.inliers.any()
     rec = vp.as_record()
     assert rec["vp_found"] is False and rec["vp_x"] is None and rec["vp_residual_px"] is None
@@ -145,6 +147,131 @@ def test_vanishing_point_bad_arguments():
         C.vanishing_point(np.zeros((3, 2)), np.zeros((4, 2)))
     with pytest.raises(InputError):
         C.vanishing_point(np.zeros((3, 2)), np.ones((3, 2)), weights="huber")
+    for bad in ({"motion_px": -1.0}, {"min_moving": 1}, {"min_confidence": 1.5}, {"static_share": -0.1},
+                {"min_sector": 400.0}):
+        with pytest.raises(InputError, match=next(iter(bad))):
+            C.vanishing_point(np.zeros((3, 2)), np.ones((3, 2)), **bad)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# the model choice: a point only where the flow supports one
+
+SCENE_PAIRS = 30  # frame pairs (i, i + 1), i = 0, 2, ..., 58, of each scene below
+
+
+def scene_pairs(**kw):
+    """``(truth, [(i, Matches, t2 points derotated with the truth)])`` over SCENE_PAIRS consecutive pairs of the
+    test bed's camera with the scene's settings ``kw``."""
+    s = SyntheticScene(960, 540, n_frames=2 * SCENE_PAIRS, device="cpu", fx=1400.0, **kw)
+    tr = s.truth
+    out = []
+    for i in range(0, 2 * SCENE_PAIRS, 2):
+        m = C.match_features(s.frame(i), s.frame(i + 1))
+        out.append((i, m, C.derotate(m.p2, tr.K, rel_rot(tr, i, i + 1))))
+    s.close()
+    return tr, out
+
+
+def test_vanishing_point_static_camera_scene(capsys):
+    """A camera at rest (no sway) while the car drives away: no focus of expansion, in >= 95 % of the pairs."""
+    _, pairs = scene_pairs(speed=0.0, sway_amplitude=(0.0, 0.0, 0.0))
+    vps = [C.vanishing_point(m) for _, m, _ in pairs]
+    codes = [v.code for v in vps]
+    with capsys.disabled():
+        print(f"\nstatic camera: found in {sum(v.found for v in vps)} of {len(vps)} pairs; reasons "
+              f"{ {c: codes.count(c) for c in set(codes)} }")
+    assert sum(not v.found for v in vps) >= 0.95 * len(vps)
+    assert all(v.code in C.REASONS and v.reason.startswith(v.code + ": ") for v in vps if not v.found)
+    assert codes.count("static camera") >= 0.95 * len(vps)
+    # the car's own flow converges on the road's vanishing point: consistent, but one compact group of movers
+    assert any(v.sector is not None and v.confidence > 0.5 for v in vps)
+
+
+def test_vanishing_point_driving_scene_over_many_pairs(capsys):
+    """The driving test bed, derotated: found in every pair (as before the model choice), within 2 px, and the
+    1-sigma radius honest: it covers the truth in >= 60 % of the pairs, and is <= 5 x the error in median."""
+    tr, pairs = scene_pairs()
+    err, sig = [], []
+    for i, m, q2 in pairs:
+        vp = C.vanishing_point(m.p1, q2)
+        assert vp.found, (i, vp.reason)
+        assert vp.covariance.shape == (2, 2) and np.all(np.linalg.eigvalsh(vp.covariance) > 0)
+        assert vp.sigma == pytest.approx(np.sqrt(np.trace(vp.covariance)))
+        assert 0.5 <= vp.confidence <= 1.0 and vp.sector >= 112.5
+        err.append(float(np.linalg.norm(vp.point - tr.foe[i])))
+        sig.append(vp.sigma)
+    err, sig = np.array(err), np.array(sig)
+    cover, ratio = float(np.mean(err <= sig)), float(np.median(sig / err))
+    with capsys.disabled():
+        print(f"\ndriving scene, {len(pairs)} pairs: found in all; error median {np.median(err):.2f} px, max "
+              f"{err.max():.2f} px; 1-sigma radius median {np.median(sig):.2f} px, covers the truth in {cover:.0%}, "
+              f"radius / error median {ratio:.2f}")
+    assert err.max() <= 2.0
+    assert cover >= 0.6
+    assert ratio <= 5.0
+
+
+def test_vanishing_point_panning_camera(capsys):
+    """A camera at rest that pans (yaw 0.15 rad at 0.3 Hz, up to 13 px a frame): after derotation nothing of the
+    world moves, so there is no focus of expansion ("static camera"). The raw flow is a rotation's, which the module
+    documents as not a focus of expansion; its results are reported, not asserted."""
+    _, pairs = scene_pairs(speed=0.0, sway_amplitude=(0.15, 0.0, 0.0), sway_frequency=(0.3, 0.0, 0.0))
+    vps = [C.vanishing_point(m.p1, q2) for _, m, q2 in pairs]
+    raw = [C.vanishing_point(m) for _, m, _ in pairs]
+    with capsys.disabled():
+        off = sum(r.found and not (0 <= r.point[0] < 960 and 0 <= r.point[1] < 540) for r in raw)
+        print(f"\npanning camera: derotated, found in {sum(v.found for v in vps)} of {len(vps)}; raw flow, found in "
+              f"{sum(r.found for r in raw)} ({off} of them off the image)")
+    assert sum(not v.found for v in vps) >= 0.95 * len(vps)
+    assert all(v.code == "static camera" for v in vps if not v.found)
+    assert all(r.found or r.code in C.REASONS for r in raw)
+
+
+def test_vanishing_point_reasons(rng):
+    """Each reason on flow built for it."""
+    # a still background with one compact group moving away from (600, 100): independent movers
+    bg = rng.uniform([0, 0], [640, 360], (300, 2))
+    car = rng.uniform([100, 250], [200, 330], (40, 2))
+    p1 = np.concatenate([bg, car])
+    p2 = np.concatenate([bg + rng.normal(0, 0.1, bg.shape), [600, 100] + (car - [600, 100]) * 1.05])
+    vp = C.vanishing_point(p1, p2)
+    assert not vp.found and vp.code == "static camera" and "independent movers" in vp.reason
+    assert vp.sector < 112.5 and vp.confidence > 0.9  # the group agrees on its own focus, from one side
+    # the same group over a moving background whose flow radiates from (320, 180): ego-motion, found
+    p2e = np.concatenate([[320, 180] + (bg - [320, 180]) * 1.03, p2[len(bg):]])
+    ve = C.vanishing_point(p1, p2e)
+    assert ve.found and np.linalg.norm(ve.point - [320, 180]) < 1.0
+    # few matches: not enough to call the camera still either
+    few = C.vanishing_point(p1[:6], p2e[:6])
+    assert not few.found and few.code == "too few moving points"
+    # nothing moves but noise: static camera
+    st = C.vanishing_point(bg, bg + rng.normal(0, 0.1, bg.shape))
+    assert not st.found and st.code == "static camera" and st.n_moving == 0
+    # everything moves in random directions: no consistent focus
+    rnd = C.vanishing_point(bg, bg + rng.normal(0, 5.0, bg.shape))
+    assert not rnd.found and rnd.code == "no consistent focus"
+    # a sideways translation: parallel lines, no consistent focus
+    side = C.vanishing_point(bg, bg + [4.0, 0.0])
+    assert not side.found and side.code == "no consistent focus"
+    for v in (vp, few, st, rnd, side):
+        rec = v.as_record()
+        assert rec["vp_sigma_px"] is None and rec["vp_confidence"] is None and rec["vp_reason"] == v.reason
+
+
+def test_vanishing_point_sigma_calibrated(rng):
+    """With the noise the model assumes (0.25 px on each endpoint), the 1-sigma radius (the RMS radial error)
+    covers the true point about as often as a 2D Gaussian's RMS radius does (63 % isotropic, up to 68 %)."""
+    hits, ratios = [], []
+    for _ in range(200):
+        foe = rng.uniform([200, 100], [440, 260])
+        p1, p2, _, _ = radial_scene(rng, n=150, foe=foe, noise=0.25)
+        vp = C.vanishing_point(p1, p2)
+        assert vp.found
+        e = float(np.linalg.norm(vp.point - foe))
+        hits.append(e <= vp.sigma)
+        ratios.append(vp.sigma / e)
+    assert 0.55 <= np.mean(hits) <= 0.85
+    assert np.median(ratios) <= 5.0
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -380,11 +507,11 @@ def test_spearman_is_the_stats_one():
 # ------------------------------------------------------------------------------------------------------------------
 # the subpackage: one job per module, every name where it was
 
-#: the public names of relvis_warp.correspondence when it was one module
+#: the public names of relvis_warp.correspondence when it was one module, and REASONS, added since
 NAMES = ["FLAG_CONSISTENT", "FLAG_FOUND", "FLAG_GEOMETRY", "FLAG_INSIDE", "GEOMETRIES", "INTERSECTION_KINDS",
-         "LK_DEFAULTS", "METHODS", "ORB_DEFAULTS", "MaskAgreement", "Matches", "NearFar", "TemporalIntersections",
-         "VanishingPoint", "cluster_features", "derotate", "mask_agreement", "match_features", "near_far", "spearman",
-         "temporal_intersections", "track", "vanishing_point"]
+         "LK_DEFAULTS", "METHODS", "ORB_DEFAULTS", "REASONS", "MaskAgreement", "Matches", "NearFar",
+         "TemporalIntersections", "VanishingPoint", "cluster_features", "derotate", "mask_agreement",
+         "match_features", "near_far", "spearman", "temporal_intersections", "track", "vanishing_point"]
 
 
 def test_public_names():

@@ -191,7 +191,16 @@ def test_features_and_correspondence_in_the_records(tmp_path):
         assert rec["fast_count"][n] == found  # on the device, no host round trip, same as the functional API
         assert rec["orb_count"][n] >= 0
     assert rec["vp_found"][0] is False and rec["vp_reason"][0] == "no earlier frame yet"
-    assert all(rec["vp_found"][1:]) and all(v is not None for v in rec["vp_x"][1:])
+    from relvis_warp.correspondence import REASONS, match_features, vanishing_point
+    from relvis_warp.features import to_gray
+
+    for n in range(1, len(frames)):  # each row is the functional API's answer for that pair
+        want = vanishing_point(match_features(to_gray(frames[n - 1][1]), to_gray(frames[n][1]))).as_record()
+        for key, v in want.items():
+            if key != "vp_reason" or v:  # a found point's empty reason is stored as null
+                assert rec[key][n] == v, key
+        assert rec["vp_found"][n] or rec["vp_reason"][n].split(":")[0] in REASONS
+    assert all((x is None) == (not f) for x, f in zip(rec["vp_x"], rec["vp_found"], strict=True))
     assert not any(isinstance(v, float) and np.isnan(v) for v in rec["vp_residual_px"] if v is not None)
     assert rec["fast_count_nk"][0] == 0  # N_2 of a single frame is black
     assert {"feature_density.png", "correspondence.png"} <= set(s.outputs)

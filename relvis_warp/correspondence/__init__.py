@@ -52,7 +52,7 @@ from .matching import (
     track,
 )
 from .temporal import INTERSECTION_KINDS, TemporalIntersections, temporal_intersections
-from .vanishing import VanishingPoint, vanishing_point
+from .vanishing import REASONS, VanishingPoint, vanishing_point
 
 __all__ = [
     "FLAG_CONSISTENT",
@@ -64,6 +64,7 @@ __all__ = [
     "LK_DEFAULTS",
     "METHODS",
     "ORB_DEFAULTS",
+    "REASONS",
     "MaskAgreement",
     "Matches",
     "NearFar",

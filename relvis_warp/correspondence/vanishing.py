@@ -53,12 +53,16 @@ class VanishingPoint:
 
     Examples:
         >>> import numpy as np
-        >>> p1 = np.array([[60.0, 40.0], [40.0, 60.0], [80.0, 60.0], [60.0, 80.0], [70.0, 70.0]])
+        >>> a = np.linspace(0.0, 2.0 * np.pi, 12, endpoint=False)
+        >>> p1 = 50.0 + 20.0 * np.c_[np.cos(a), np.sin(a)]  # 12 points around (50, 50), moving away from it
         >>> p2 = 50.0 + (p1 - 50.0) * 1.2
         >>> from relvis_warp.correspondence.vanishing import vanishing_point
         >>> vp = vanishing_point(p1, p2)
-        >>> vp.found, np.round(vp.point, 3).tolist(), vp.n_inliers
-        (True, [50.0, 50.0], 5)
+        >>> vp.found, np.round(vp.point, 3).tolist(), vp.n_inliers, vp.confidence
+        (True, [50.0, 50.0], 12, 1.0)
+        >>> still = vanishing_point(p1, p1)  # nothing moves
+        >>> still.found, still.code
+        (False, 'static camera')
     """
 
     found: bool
