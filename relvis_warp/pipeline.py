@@ -462,11 +462,17 @@ class Pipeline:
                 rec["matches"] = int(m.good.sum())
                 rec.update(vp.as_record())
                 run.last_corr = (m.p1, m.p2, vp, host, rec["frame"])
+                if cfg.plots:
+                    x, y = (float(vp.point[0]), float(vp.point[1])) if vp.found else (np.nan, np.nan)
+                    run.vp_series.append((rec["frame"], bool(vp.found), x, y,
+                                          float(vp.sigma) if vp.found else np.nan, vp.code))
             else:
                 rec["matches"] = 0
                 rec.update({"vp_found": False, "vp_x": None, "vp_y": None, "vp_residual_px": None,
                             "vp_sigma_px": None, "vp_confidence": None, "vp_lines": 0, "vp_inliers": 0,
                             "vp_moving": 0, "vp_reason": "no earlier frame yet"})
+                if cfg.plots:
+                    run.vp_series.append((rec["frame"], False, np.nan, np.nan, np.nan, "no earlier frame yet"))
 
     def _loop(self, items, run: _Run, progress, total, t_start, order: str):
         cfg, s = self.config, self.summary
@@ -580,7 +586,8 @@ class Pipeline:
                         density = feature_density(first, ks=ks, detectors=list(cfg.features), params=params,
                                                   device=self.device)
                         s.feature_density = density.to_dict()
-                    written.update(feature_plots(out, density, run.snap_corr or run.last_corr))
+                    written.update(feature_plots(out, density, run.snap_corr or run.last_corr,
+                                                 vp_series=run.vp_series if cfg.correspondence else None))
             except ImportError as e:
                 s.warnings.append(f"plots skipped: {e}")
             except KeyboardInterrupt as e:  # stopped while plotting: the plots done so far, and a true summary
@@ -688,6 +695,8 @@ class _Run:
     gray: list = field(default_factory=list)
     last_corr: Any = None
     snap_corr: Any = None
+    #: with correspondence and plots, per frame (frame, found, x, y, sigma, code): a few numbers, not the matches
+    vp_series: list = field(default_factory=list)
 
 
 _END = object()

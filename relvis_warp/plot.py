@@ -267,17 +267,166 @@ def stream_plots(out: str, summary, snap: dict | None, records: str | None = Non
     return written
 
 
-def feature_plots(out: str, density, corr) -> list[str]:
+# the per-frame decision strip: found, the first frames without a pair, then the codes of REASONS
+_VP_CODE_COLORS = {"found": "#2a8a3e", "no earlier frame yet": "#9a9a9a", "too few moving points": "#d4a800",
+                   "static camera": "#7a3fa0", "no consistent focus": "#c8321e"}
+_VP_X, _VP_Y = "#1f5fa8", "#d9730d"
+
+
+def _border_point(point, width: int, height: int) -> np.ndarray:
+    """Where the segment from the image centre to ``point`` leaves the image (``point`` itself when inside).
+
+    Pixel centres are at integers, so the image spans ``[-0.5, width - 0.5] x [-0.5, height - 0.5]`` px."""
+    c = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    d = np.asarray(point, dtype=np.float64) - c
+    half = np.array([width / 2.0, height / 2.0])
+    with np.errstate(divide="ignore"):
+        t = np.min(np.where(d != 0, half / np.abs(d), np.inf))
+    return c + min(1.0, float(t)) * d
+
+
+def _inside(point, width: int, height: int) -> bool:
+    x, y = float(point[0]), float(point[1])
+    return -0.5 <= x <= width - 0.5 and -0.5 <= y <= height - 0.5
+
+
+def _draw_vp(ax, vp, width: int, height: int) -> None:
+    """The decision on the overlay: the point and its 1-sigma ellipse, an arrow to a point off the image, or the
+    reason there is none."""
+    if not vp.found:
+        code, _, detail = vp.reason.partition(":")
+        ax.text(0.5, 0.97, f"no vanishing point: {code}", transform=ax.transAxes, ha="center", va="top",
+                fontsize=15, color="#b01e10", fontweight="bold",
+                bbox=dict(boxstyle="round,pad=0.4", fc="white", ec="#b01e10", alpha=0.85))
+        if detail.strip():
+            import textwrap
+
+            ax.text(0.5, 0.86, textwrap.fill(detail.strip(), 110), transform=ax.transAxes, ha="center", va="top",
+                    fontsize=7, color="#202020", bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="none",
+                                                           alpha=0.75))
+        return
+    x, y = float(vp.point[0]), float(vp.point[1])
+    sig = float(vp.sigma) if vp.sigma is not None else float("nan")
+    conf = f"{vp.confidence:.0%}" if vp.confidence is not None else "n/a"
+    if _inside(vp.point, width, height):
+        ax.plot([x], [y], marker="x", color="yellow", ms=14, mew=3, linestyle="none",
+                label=f"vanishing point ({x:.0f}, {y:.0f}) px: 1-sigma {sig:.3g} px, confidence {conf}"
+                      + ("" if vp.residual is None else f", residual {vp.residual:.2f} px"))
+        a = np.linspace(0.0, 2.0 * np.pi, 181)
+        if vp.covariance is not None and np.all(np.isfinite(vp.covariance)):
+            # the covariance's 1-sigma ellipse: the axes are the square roots of its eigenvalues
+            ev, V = np.linalg.eigh(np.asarray(vp.covariance, dtype=np.float64))
+            e = V @ (np.sqrt(np.clip(ev, 0.0, None))[:, None] * np.stack([np.cos(a), np.sin(a)]))
+            label = "1-sigma ellipse (covariance)"
+        else:
+            e = sig * np.stack([np.cos(a), np.sin(a)])
+            label = "1-sigma circle"
+        ax.plot(x + e[0], y + e[1], color="yellow", lw=1.4, label=label)
+        return
+    # off the image: an arrow at the border, along the line from the image centre towards the point
+    tip = _border_point(vp.point, width, height)
+    u = np.asarray(vp.point, dtype=np.float64) - np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    u = u / np.hypot(*u)
+    tail = tip - 0.16 * min(width, height) * u
+    ha = "center" if abs(u[0]) < 0.3 else ("left" if u[0] < 0 else "right")
+    va = "center" if abs(u[1]) < 0.3 else ("top" if u[1] < 0 else "bottom")  # rows grow downwards
+    ax.annotate(f"vanishing point ({x:.0f}, {y:.0f}) px, off the image\n1-sigma {sig:.3g} px, confidence {conf}",
+                xy=tuple(tip), xytext=tuple(tail), ha=ha, va=va, fontsize=8, color="#202020",
+                bbox=dict(boxstyle="round,pad=0.3", fc="yellow", ec="none", alpha=0.85),
+                arrowprops=dict(arrowstyle="-|>", color="yellow", lw=2.5, mutation_scale=22, shrinkA=0, shrinkB=0))
+
+
+def _read_series(vp_series):
+    """``(frame, found, x, y, sigma, code)`` rows as arrays; None (absent) values as NaN."""
+    rows = list(vp_series)
+    frame = np.array([float(r[0]) for r in rows])
+    found = np.array([bool(r[1]) for r in rows], dtype=bool)
+    xys = np.array([[np.nan if v is None else float(v) for v in r[2:5]] for r in rows], dtype=np.float64)
+    xys = xys.reshape(-1, 3)
+    xys[~found] = np.nan
+    code = ["found" if f else str(r[5]) for f, r in zip(found, rows, strict=True)]
+    return frame, found, xys[:, 0], xys[:, 1], xys[:, 2], code
+
+
+def _draw_series(ax, strip, vp_series, width: int, height: int, index) -> None:
+    """The run's vanishing point per frame (x and y with +-1 sigma) over a strip of every frame's decision."""
+    frame, found, x, y, sig, code = _read_series(vp_series)
+    sig0 = np.where(np.isfinite(sig), sig, 0.0)
+    for v, color, name in ((x, _VP_X, "x (column)"), (y, _VP_Y, "y (row)")):
+        ax.fill_between(frame, v - sig0, v + sig0, color=color, alpha=0.22, linewidth=0)
+        # error bars show the sigma of isolated frames, which a band leaves out; over long runs the band suffices
+        ax.errorbar(frame, v, yerr=sig0 if len(frame) <= 150 else None, fmt="-", marker=".", ms=4, lw=1.0,
+                    color=color, elinewidth=0.7, capsize=0, label=f"{name} ± 1 sigma")
+    ax.axhline(width - 0.5, color=_VP_X, lw=0.7, ls=":")
+    ax.axhline(height - 0.5, color=_VP_Y, lw=0.7, ls=":")
+    ax.axhline(-0.5, color="#808080", lw=0.7, ls=":", label="image edges")
+    band = np.concatenate([x - sig0, x + sig0, y - sig0, y + sig0, [-0.5, width - 0.5]])
+    band = band[np.isfinite(band)]
+    lo, hi = float(band.min()), float(band.max())
+    lin = float(max(width, height))
+    if max(-lo, hi) > 1.5 * lin:
+        # points far off the image: linear across the image, logarithmic beyond, so both stay readable
+        ax.set_yscale("symlog", linthresh=lin, linscale=2.0)
+        ax.set_ylim(lo - 0.1 * max(-lo, lin) if lo < 0 else -0.1 * lin, hi + 0.1 * max(hi, lin))
+    else:
+        ax.set_ylim(lo - 0.06 * (hi - lo), hi + 0.06 * (hi - lo))
+    if index is not None:
+        ax.axvline(float(index), color="#202020", lw=0.8, ls="--", label="frame shown above")
+        strip.axvline(float(index), color="#202020", lw=0.8, ls="--")
+    ax.set_ylabel("vanishing point [px]", fontsize=8)
+    ax.tick_params(labelsize=7, labelbottom=False)
+    ax.grid(True, color="#e4e4e4", linewidth=0.6)
+    ax.set_title(f"Vanishing point per frame: found in {int(found.sum())} of {len(frame)} frames", fontsize=9)
+    if not found.any():
+        ax.text(0.5, 0.5, "no vanishing point in any frame", transform=ax.transAxes, ha="center", va="center",
+                fontsize=10, color="#b01e10")
+    extra = iter(_COLORS[4:] + _COLORS[:4])
+    known = list(_VP_CODE_COLORS)
+    for c in sorted(set(code), key=lambda k: (known.index(k) if k in known else len(known), k)):
+        sel = np.array([k == c for k in code])
+        color = _VP_CODE_COLORS.get(c) or next(extra, "#555555")
+        n = int(sel.sum())
+        strip.plot(frame[sel], np.zeros(n), "|", ms=12, mew=1.6, color=color,
+                   label=f"{c} ({n} frame{'' if n == 1 else 's'})")
+    strip.set_yticks([])
+    strip.set_ylim(-1.0, 1.0)
+    strip.set_xlabel("frame", fontsize=8)
+    strip.tick_params(labelsize=7)
+    strip.set_ylabel("decision", fontsize=7, rotation=0, ha="right", va="center")
+    # one legend under the strip for both panels, so that neither covers its data
+    h1, l1 = ax.get_legend_handles_labels() if found.any() else ([], [])
+    h2, l2 = strip.get_legend_handles_labels()
+    strip.legend(h1 + h2, l1 + l2, loc="upper center", bbox_to_anchor=(0.5, -0.9), ncol=4, fontsize=7,
+                 frameon=False)
+    if len(frame):
+        pad = max(0.5, 0.01 * float(np.ptp(frame)))
+        strip.set_xlim(float(frame.min()) - pad, float(frame.max()) + pad)
+
+
+def feature_plots(out: str, density, corr, *, vp_series=None) -> list[str]:
     """The feature PNGs of a run: feature density against k (Fig. 16-18, ``feature_density.png``) and a
     correspondence overlay (Fig. 19-20, ``correspondence.png``): matched features at t1 and t2, the line through
-    each pair, and the vanishing point.
+    each pair, and what was decided about the vanishing point.
+
+    On the overlay a found point inside the image is marked with its 1-sigma ellipse (from its covariance; a circle
+    of radius ``sigma`` without one), its 1-sigma radius and confidence in the legend; a found point off the image
+    is an arrow at the image border on the line from the image centre towards it, with its coordinates; a pair
+    without a point says ``no vanishing point: <code>`` on the image, with the figures of its reason. With
+    ``vp_series`` a narrow panel below shows the run's point per frame and every frame's decision.
 
     Args:
         out: the run's output folder.
         density: a :class:`~relvis_warp.features.FeatureDensity` (its ``detectors``, ``ks`` and ``mean()``), or
             None for no density plot.
         corr: ``(p1, p2, vanishing_point, frame, index)``: ``(M, 2)`` matched points at t1 and t2 in pixels, a
-            :class:`~relvis_warp.correspondence.VanishingPoint`, the ``(H, W[, C])`` frame and its index; or None.
+            :class:`~relvis_warp.correspondence.VanishingPoint`, the ``(H, W[, C])`` frame and its index; or None
+            for no correspondence plot.
+        vp_series: the run's vanishing point per frame, a sequence of ``(frame, found, x, y, sigma, code)``: frame
+            index (int), found (bool), the point's column and row and its 1-sigma radius (float px; NaN or None
+            when not found; the point may lie far off the image), and ``code`` (str: ``""`` when found, else one of
+            :data:`~relvis_warp.correspondence.REASONS` or ``"no earlier frame yet"``). Drawn as x and y with
+            +-1 sigma over the frame index, and a strip of markers coloured by decision with their counts, under
+            the overlay (which needs ``corr``); None or empty for the overlay alone.
     Returns:
         The file names written into ``out``.
     Raises:
@@ -305,24 +454,31 @@ def feature_plots(out: str, density, corr) -> list[str]:
         written.append("feature_density.png")
     if corr is not None:
         p1, p2, vp, frame, index = corr
-        fig = Figure(figsize=(9, 9 * frame.shape[0] / frame.shape[1] + 0.6), dpi=110)
-        ax = fig.add_subplot(1, 1, 1)
+        H, W = frame.shape[:2]
+        series = vp_series is not None and len(vp_series) > 0
+        img_h = 9 * H / W + 0.6
+        fig = Figure(figsize=(9, img_h + (3.1 if series else 0.0)), dpi=110, layout="constrained")
+        if series:
+            ax, ax_s, strip = fig.subplots(3, 1, height_ratios=[img_h, 1.9, 0.35])
+            strip.sharex(ax_s)
+        else:
+            ax = fig.add_subplot(1, 1, 1)
         ax.imshow(frame[..., ::-1] if frame.ndim == 3 and frame.shape[-1] == 3 else frame.squeeze(), cmap="gray")
         if len(p1):
             for a, b in zip(p1, p2, strict=True):
                 ax.plot([a[0], b[0]], [a[1], b[1]], color="#2a8a3e", lw=0.6, alpha=0.8)
             ax.scatter(p1[:, 0], p1[:, 1], s=4, color="#1f5fa8", label="t1")
             ax.scatter(p2[:, 0], p2[:, 1], s=4, color="#c8321e", label="t2")
-        if vp.found:
-            ax.plot([vp.point[0]], [vp.point[1]], marker="x", color="yellow", ms=14, mew=3,
-                    label=f"vanishing point (residual {vp.residual:.2f} px)")
-        ax.set_xlim(0, frame.shape[1])
-        ax.set_ylim(frame.shape[0], 0)
+        _draw_vp(ax, vp, W, H)
+        ax.set_xlim(-0.5, W - 0.5)
+        ax.set_ylim(H - 0.5, -0.5)
         ax.axis("off")
-        ax.legend(loc="lower right", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="lower right", fontsize=8)
         ax.set_title(f"Frame {index}: correspondences and the vanishing point (Fig. 19-20)"
-                     + ("" if vp.found else f": no vanishing point ({vp.reason})"), fontsize=9)
-        fig.tight_layout()
+                     + ("" if vp.found else f": none ({vp.code})"), fontsize=9)
+        if series:
+            _draw_series(ax_s, strip, vp_series, W, H, index)
         _save(FigureCanvasAgg, fig, out, "correspondence.png")
         written.append("correspondence.png")
     return written
