@@ -89,12 +89,18 @@ def map_value(v: int, lam: wp.float64) -> wp.uint8:
     """Eq. 56 for one byte value ``v``; a non-finite lambda maps to 0."""
     if not wp.isfinite(lam):
         return wp.uint8(0)
-    i = wp.float64(v) / wp.float64(255.0)
-    l = lam / wp.float64(255.0)
-    i_s = (i + l) * wp.float64(0.5)
-    t = (i_s + l) / (wp.float64(1.0) + i_s * l)
-    # C round(): half away from zero (t >= 0 here), the same on every device
-    return wp.uint8(wp.clamp(wp.round(wp.float64(255.0) * t), wp.float64(0.0), wp.float64(255.0)))
+    # 255 t with i = v / 255, l = lam / 255, i_s = (i + l) / 2, t = (i_s + l) / (1 + i_s l), cleared of fractions:
+    # 255 t = 65025 (v + 3 lam) / (130050 + (v + lam) lam). For an integer lambda both are exact integers in float64,
+    # so the half-up rounding below is exact: a tie (e.g. v = 215, lam = 108 gives 212.5) rounds the same on every
+    # device, whatever FMA contraction the compiler does (the unfactored form rounded it down on CUDA)
+    num = wp.float64(65025.0) * (wp.float64(v) + wp.float64(3.0) * lam)
+    den = wp.float64(130050.0) + (wp.float64(v) + lam) * lam
+    q = wp.floor(num / den)
+    r = num - q * den
+    # r < 0: the division rounded up onto the integer q, whose fraction below it rounds up to q anyway
+    if wp.float64(2.0) * r >= den:
+        q = q + wp.float64(1.0)
+    return wp.uint8(wp.clamp(q, wp.float64(0.0), wp.float64(255.0)))
 
 
 # -- uint8 data as uint32 words, and byte-lane arithmetic (the CUDA kernels; each has a portable CPU form) -----

@@ -1,5 +1,7 @@
 """Superimposition (Eq. 48) and sensor maps (Eq. 55-56) against NumPy references; exact for integers."""
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 import warp as wp
@@ -41,6 +43,12 @@ def ref_map(image, lam, out_of_range="black"):
         if not np.isfinite(l) or (out_of_range == "black" and not 0 <= l <= 255):
             out.append(np.zeros(image.shape, np.uint8))
             continue
+        if float(l).is_integer():
+            # exact: 255 t is a fraction of integers, and a tie (215 at lambda 108 gives 212.5) rounds up
+            lut = np.array([round_half_up(Fraction(65025 * (v + 3 * int(l)), 130050 + (v + int(l)) * int(l)))
+                            for v in range(256)])
+            out.append(np.clip(lut[image], 0, 255).astype(np.uint8))
+            continue
         ll = l / 255.0
         i_s = (i + ll) * 0.5
         t = (i_s + ll) / (1.0 + i_s * ll)
@@ -48,6 +56,10 @@ def ref_map(image, lam, out_of_range="black"):
         fl = np.floor(x)
         out.append(np.clip(fl + (x - fl >= 0.5), 0, 255).astype(np.uint8))
     return np.stack(out)
+
+
+def round_half_up(f: Fraction) -> int:
+    return (2 * f.numerator + f.denominator) // (2 * f.denominator)
 
 
 def ref_intensity(sp, sc, delta=128.0, zero="previous", out_of_range="black", previous=np.nan, eps=1e-12):
