@@ -15,6 +15,8 @@ One registration style, in every module:
 
 The public layer reaches a kernel only as ``KERNELS[key].name``. Helpers used by more than one module live once:
 
+* :mod:`.func_lorentz`: the Lorentz formulas as module-level ``wp.func`` objects, each with a float32 and a float64
+  overload (public as ``relvis_warp.func``; a helper module with no ``KERNELS`` of its own);
 * :mod:`.common`: ``FLOATS``, flat batch indexing ``flat_index``, the check kernels' ``count_invalid``, NaN-filled
   matrices ``KERNELS[T].nan_m33`` / ``nan_m44``;
 * :mod:`.swar`: byte lanes in a uint64, and the raw loads and stores of the CPU loops;

@@ -2,8 +2,10 @@
 
 Layout (docs/conventions.md): four-vectors ``[zeta, x, y, z]``, metric (+,-,-,-), c = 1.
 ``boost_matrix`` is the paper's passive tau_Gamma (Eq. 8); ``sign = -1`` gives the active boost.
-Every kernel runs over a 4-D batch launch (see ``relvis_warp._arrays``); invalid velocities
-(|beta| >= 1 or not finite) give NaN outputs instead of raising, so the kernels are graph-safe.
+The per-element formulas are the device functions of :mod:`.func_lorentz` (public as ``relvis_warp.func``): these
+kernels call them, so a user kernel calling ``relvis_warp.func`` gets the same bits. Every kernel runs over a 4-D
+batch launch (see ``relvis_warp._arrays``); invalid velocities (|beta| >= 1 or not finite) give NaN outputs instead
+of raising, so the kernels are graph-safe.
 """
 
 
@@ -11,6 +13,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import func_lorentz as _f
 from .common import FLOATS, count_invalid, flat_index
 from .common import KERNELS as _COMMON
 from .registry import KernelTable
@@ -28,134 +31,24 @@ def _build(T):
     m44 = wp.types.matrix((4, 4), T)
     zero = T(0.0)
     one = T(1.0)
-    half = T(0.5)
     nan = T(float("nan"))
     sfx = T.__name__
     nan_m44 = _COMMON[T].nan_m44
 
-    # below this |b|^2 the squares of the components near or under the smallest normal number lose digits
-    # (|b| < ~1e-19 in float32, ~1e-154 in float64 underflows to 0): speed() then scales first, as a hypot does
-    tiny_sq = T(2.0**-100) if T is wp.float32 else T(2.0**-900)
-
-    @wp.func
-    def speed(b: v3) -> T:
-        """|b| without underflow: sqrt(b.b), or m sqrt((b/m).(b/m)) with m = max |b_i| where b.b is tiny."""
-        d = wp.dot(b, b)
-        if d < tiny_sq:
-            m = wp.max(wp.max(wp.abs(b[0]), wp.abs(b[1])), wp.abs(b[2]))
-            if m == zero:
-                return zero
-            s = b / m
-            return m * wp.sqrt(wp.dot(s, s))
-        return wp.sqrt(d)
-
-    @wp.func
-    def gamma_of_speed(bm: T) -> T:
-        # (1 - |b|)(1 + |b|) keeps the digits that 1 - |b|^2 loses near |b| = 1 (cosh of the rapidity)
-        return one / wp.sqrt((one - bm) * (one + bm))
-
-    if T is wp.float32:
-        @wp.func
-        def complement_sq(b: v3) -> T:
-            """1 - |b|^2, formed in float64 (the squares of float32 values are exact there): float32's rounding of
-            |b|^2 near 1 would cost up to a few % of Gamma for a general direction. NaN or <= 0 when invalid."""
-            x = wp.float64(b[0])
-            y = wp.float64(b[1])
-            z = wp.float64(b[2])
-            return T(wp.float64(1.0) - (x * x + y * y + z * z))
-    else:
-        @wp.func
-        def complement_sq(b: v3) -> T:
-            """1 - |b|^2 as (1 - |b|)(1 + |b|), which keeps the digits 1 - |b|^2 loses near |b| = 1."""
-            bm = speed(b)
-            return (one - bm) * (one + bm)
-
-    @wp.func
-    def valid_beta(b: v3) -> wp.bool:
-        # |b|^2 < 1, judged on the complement Gamma is formed from; NaN and inf fail the comparison
-        return complement_sq(b) > zero
-
-    @wp.func
-    def gamma_of_beta(b: v3) -> T:
-        """Gamma of a velocity (cosh of the rapidity); meaningful where valid_beta(b)."""
-        return one / wp.sqrt(complement_sq(b))
-
-    @wp.func
-    def log1p(x: T) -> T:
-        # Goldberg's trick: log(u) * x / (u - 1) cancels the rounding of u = 1 + x (Warp has no log1p)
-        u = one + x
-        if u == one:
-            return x
-        return wp.log(u) * x / (u - one)
-
-    @wp.func
-    def boost_vec_pre(x: v4, b: v3, g: T, c: T) -> v4:
-        """``boost_vec`` given Gamma ``g`` and ``c = g g / (1 + g)`` of a valid velocity b (set-up hoisted)."""
-        bx = b[0] * x[1] + b[1] * x[2] + b[2] * x[3]
-        # spatial block delta_ij + Gamma^2/(1+Gamma) b_i b_j: exact identity at b = 0 (docs/conventions.md)
-        k = c * bx - g * x[0]
-        return v4(g * (x[0] - bx), x[1] + k * b[0], x[2] + k * b[1], x[3] + k * b[2])
-
-    @wp.func
-    def boost_vec(x: v4, b: v3) -> v4:
-        """Passive boost (Eq. 8) of one four-vector, without forming the matrix."""
-        if not valid_beta(b):
-            return v4(nan, nan, nan, nan)
-        g = gamma_of_beta(b)
-        return boost_vec_pre(x, b, g, g * g / (one + g))
-
-    @wp.func
-    def boost_mat(b: v3) -> m44:
-        """The general passive boost matrix tau_Gamma of Eq. 8."""
-        if not valid_beta(b):
-            return nan_m44()
-        g = gamma_of_beta(b)
-        c = g * g / (one + g)
-        # zero - g b keeps +0.0 (not -0.0) at b = 0, so beta = 0 is the identity bit for bit
-        t0 = zero - g * b[0]
-        t1 = zero - g * b[1]
-        t2 = zero - g * b[2]
-        return m44(
-            g, t0, t1, t2,
-            t0, one + c * b[0] * b[0], c * b[0] * b[1], c * b[0] * b[2],
-            t1, c * b[1] * b[0], one + c * b[1] * b[1], c * b[1] * b[2],
-            t2, c * b[2] * b[0], c * b[2] * b[1], one + c * b[2] * b[2],
-        )  # fmt: skip
-
-    @wp.func
-    def eta_transpose_eta(L: m44) -> m44:
-        """eta L^T eta, the inverse of a Lorentz matrix."""
-        r = wp.transpose(L)
-        for i in range(1, 4):
-            r[0, i] = -r[0, i]
-            r[i, 0] = -r[i, 0]
-        return r
-
     @wp.kernel(enable_backward=False, name=f"_lorentz_factor_{sfx}")
     def _lorentz_factor(beta: wp.array4d(dtype=v3), out: wp.array4d(dtype=T)):
         i, j, k, l = wp.tid()
-        b = beta[i, j, k, l]
-        if valid_beta(b):
-            out[i, j, k, l] = gamma_of_beta(b)
-        else:
-            out[i, j, k, l] = nan
+        out[i, j, k, l] = _f.lorentz_factor(beta[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_rapidity_{sfx}")
     def _rapidity(beta: wp.array4d(dtype=v3), out: wp.array4d(dtype=T)):
         i, j, k, l = wp.tid()
-        b = beta[i, j, k, l]
-        if valid_beta(b):
-            bm = speed(b)
-            # artanh(b) = 1/2 log((1+b)/(1-b)) = 1/2 log1p(2b/(1-b)), 1 - b = (1 - b^2)/(1 + b) from the accurate
-            # complement; log1p keeps small speeds exact
-            out[i, j, k, l] = half * log1p(T(2.0) * bm * (one + bm) / complement_sq(b))
-        else:
-            out[i, j, k, l] = nan
+        out[i, j, k, l] = _f.rapidity(beta[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_boost_matrix_{sfx}")
     def _boost_matrix(beta: wp.array4d(dtype=v3), sign: T, out: wp.array4d(dtype=m44)):
         i, j, k, l = wp.tid()
-        out[i, j, k, l] = boost_mat(sign * beta[i, j, k, l])
+        out[i, j, k, l] = _f.boost_matrix(sign * beta[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_axis_boost_matrix_{sfx}")
     def _axis_boost_matrix(speed: wp.array4d(dtype=T), axis: int, sign: T, out: wp.array4d(dtype=m44)):
@@ -165,7 +58,7 @@ def _build(T):
         if not (wp.abs(b) < one):
             m = nan_m44()
         else:
-            g = gamma_of_speed(wp.abs(b))
+            g = _f.gamma_of_speed(wp.abs(b))
             a = axis + 1
             m[0, 0] = g
             m[a, a] = g
@@ -182,12 +75,12 @@ def _build(T):
         l1 = wp.min(l0 + chunk, out.shape[3])
         if beta_row_const != 0 and l1 - l0 > 1:
             # one velocity for the whole row: form the matrix once, then a 4x4 product per vector
-            m = boost_mat(sign * beta[i, j, k, l0])
+            m = _f.boost_matrix(sign * beta[i, j, k, l0])
             for l in range(l0, l1):
                 out[i, j, k, l] = m @ x[i, j, k, l]
         else:
             for l in range(l0, l1):
-                out[i, j, k, l] = boost_vec(x[i, j, k, l], sign * beta[i, j, k, l])
+                out[i, j, k, l] = _f.boost(x[i, j, k, l], sign * beta[i, j, k, l])
 
     blocks = 4  # 34 (float32) / 56 (float64) registers on sm_90: within the 64 this allows, no spills
 
@@ -200,8 +93,8 @@ def _build(T):
         t = wp.tid()
         n = out.shape[0]
         b = sign * beta[0, 0, 0, 0]
-        ok = valid_beta(b)
-        g = gamma_of_beta(b)
+        ok = _f.valid_beta(b)
+        g = _f.gamma_of_beta(b)
         c = g * g / (one + g)
         nanv = v4(nan, nan, nan, nan)
         i = int(t)
@@ -210,27 +103,27 @@ def _build(T):
             p = x[i]
             q = x[i + nthreads]
             if ok:
-                out[i] = boost_vec_pre(p, b, g, c)
-                out[i + nthreads] = boost_vec_pre(q, b, g, c)
+                out[i] = _f.boost_vec_pre(p, b, g, c)
+                out[i + nthreads] = _f.boost_vec_pre(q, b, g, c)
             else:
                 out[i] = nanv
                 out[i + nthreads] = nanv
             i += 2 * nthreads
         if i < n:
             if ok:
-                out[i] = boost_vec_pre(x[i], b, g, c)
+                out[i] = _f.boost_vec_pre(x[i], b, g, c)
             else:
                 out[i] = nanv
 
     @wp.kernel(enable_backward=False, name=f"_matmul44_{sfx}")
     def _matmul44(a: wp.array4d(dtype=m44), b: wp.array4d(dtype=m44), out: wp.array4d(dtype=m44)):
         i, j, k, l = wp.tid()
-        out[i, j, k, l] = a[i, j, k, l] @ b[i, j, k, l]
+        out[i, j, k, l] = _f.compose(a[i, j, k, l], b[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_lorentz_inverse_{sfx}")
     def _lorentz_inverse(a: wp.array4d(dtype=m44), out: wp.array4d(dtype=m44)):
         i, j, k, l = wp.tid()
-        out[i, j, k, l] = eta_transpose_eta(a[i, j, k, l])
+        out[i, j, k, l] = _f.lorentz_inverse(a[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_affine4_{sfx}")
     def _affine4(x: wp.array4d(dtype=v4), L: wp.array4d(dtype=m44), a: wp.array4d(dtype=v4),
@@ -333,7 +226,7 @@ def _build(T):
         l0 = c * chunk
         l1 = wp.min(l0 + chunk, out.shape[3])
         if beta_row_const != 0 and l1 - l0 > 1:
-            m = boost_mat(sign * beta[i, j, k, l0])
+            m = _f.boost_matrix(sign * beta[i, j, k, l0])
             if flat != 0:
                 s = wp.uint64(l0) * wp.uint64(wp.static(4 * wp.types.type_size_in_bytes(T)))
                 linear_flat(row_addr(x, i, j, k) + s, row_addr(out, i, j, k) + s, wp.int64(l1 - l0), m, zero4)
@@ -342,7 +235,7 @@ def _build(T):
                     out[i, j, k, l] = m @ x[i, j, k, l]
         else:
             for l in range(l0, l1):
-                out[i, j, k, l] = boost_vec(x[i, j, k, l], sign * beta[i, j, k, l])
+                out[i, j, k, l] = _f.boost(x[i, j, k, l], sign * beta[i, j, k, l])
 
     @wp.kernel(enable_backward=False, module="unique", name=f"_affine4_cpu_{sfx}")
     def _affine4_cpu(x: wp.array4d(dtype=v4), L: wp.array4d(dtype=m44), a: wp.array4d(dtype=v4),
@@ -367,25 +260,22 @@ def _build(T):
     @wp.kernel(enable_backward=False, name=f"_boost_velocity_{sfx}")
     def _boost_velocity(L: wp.array4d(dtype=m44), out: wp.array4d(dtype=v3)):
         i, j, k, l = wp.tid()
-        m = L[i, j, k, l]
-        # passive row 0 is [Gamma, -Gamma beta]
-        out[i, j, k, l] = v3(-m[0, 1], -m[0, 2], -m[0, 3]) / m[0, 0]
+        out[i, j, k, l] = _f.boost_velocity(L[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_wigner_{sfx}")
     def _wigner(b1: wp.array4d(dtype=v3), b2: wp.array4d(dtype=v3), rot: wp.array4d(dtype=m44),
                 vel: wp.array4d(dtype=v3)):
         i, j, k, l = wp.tid()
-        L = boost_mat(b2[i, j, k, l]) @ boost_mat(b1[i, j, k, l])
-        # L = R B(u): the boost part comes from row 0, the rotation is L B(u)^-1 = L B(-u)
-        u = v3(-L[0, 1], -L[0, 2], -L[0, 3]) / L[0, 0]
-        r = L @ eta_transpose_eta(boost_mat(u))
-        rot[i, j, k, l] = r
+        # _f.wigner_rotation, keeping the composed velocity u it passes through
+        L = _f.compose(_f.boost_matrix(b2[i, j, k, l]), _f.boost_matrix(b1[i, j, k, l]))
+        u = _f.boost_velocity(L)
+        rot[i, j, k, l] = _f.rotation_part(L, u)
         vel[i, j, k, l] = u
 
     @wp.kernel(enable_backward=False, name=f"_check_beta_{sfx}")
     def _check_beta(beta: wp.array4d(dtype=v3), counts: wp.array(dtype=wp.int64)):
         i, j, k, l = wp.tid()
-        if not valid_beta(beta[i, j, k, l]):
+        if not _f.valid_beta(beta[i, j, k, l]):
             count_invalid(counts, flat_index(i, j, k, l, beta.shape[1], beta.shape[2], beta.shape[3]))
 
     @wp.kernel(enable_backward=False, name=f"_check_speed_{sfx}")
@@ -397,7 +287,7 @@ def _build(T):
     @wp.kernel(enable_backward=False, name=f"_valid_beta_{sfx}")
     def _valid_beta(beta: wp.array4d(dtype=v3), out: wp.array4d(dtype=wp.uint8)):
         i, j, k, l = wp.tid()
-        out[i, j, k, l] = wp.uint8(1) if valid_beta(beta[i, j, k, l]) else wp.uint8(0)
+        out[i, j, k, l] = wp.uint8(1) if _f.valid_beta(beta[i, j, k, l]) else wp.uint8(0)
 
     @wp.kernel(enable_backward=False, name=f"_valid_speed_{sfx}")
     def _valid_speed(speed: wp.array4d(dtype=T), out: wp.array4d(dtype=wp.uint8)):
@@ -411,9 +301,9 @@ def _build(T):
         lorentz_inverse=_lorentz_inverse, affine4=_affine4, affine4_cpu=_affine4_cpu, boost_velocity=_boost_velocity,
         wigner=_wigner,
         check_beta=_check_beta, check_speed=_check_speed, valid_beta=_valid_beta, valid_speed=_valid_speed,
-        # helpers for other kernel modules
-        boost_vec=boost_vec, boost_vec_pre=boost_vec_pre, boost_mat=boost_mat, gamma_of_speed=gamma_of_speed,
-        gamma_of_beta=gamma_of_beta, speed=speed, valid_beta_func=valid_beta,
+        # helpers for other kernel modules: the device functions of func_lorentz (one Function, both dtypes)
+        boost_vec=_f.boost, boost_vec_pre=_f.boost_vec_pre, boost_mat=_f.boost_matrix, gamma_of_speed=_f.gamma_of_speed,
+        gamma_of_beta=_f.gamma_of_beta, speed=_f.speed, valid_beta_func=_f.valid_beta,
     )
 
 

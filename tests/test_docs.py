@@ -32,7 +32,8 @@ def test_html_builds_without_warnings(tmp_path):
                  "coming-from/scipy", "coming-from/opencv", "coming-from/kornia"]:
         assert (tmp_path / "html" / f"{page}.html").is_file(), page
     # the API pages hold the autodoc of every family, and the CLI page each command's own --help
-    assert 'id="relvis_warp.lorentz.boost"' in (tmp_path / "html" / "api" / "model.html").read_text()
+    model = (tmp_path / "html" / "api" / "model.html").read_text()
+    assert 'id="relvis_warp.lorentz.boost"' in model and 'id="relvis_warp.func.boost"' in model
     assert "--frames-csv" in (tmp_path / "html" / "cli.html").read_text()
 
 
