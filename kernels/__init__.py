@@ -20,4 +20,7 @@ The public layer reaches a kernel only as ``KERNELS[key].name``. Helpers used by
 * :mod:`.swar`: byte lanes in a uint64, and the raw loads and stores of the CPU loops;
 * :mod:`.superimpose`: the Eq. 48 window bookkeeping (``window_advance``);
 * :mod:`.sensor_map`: the strict-green test (``strict_green``) and map histograms (``map_hist_zero/add``).
+* :mod:`.func_geometry`: the 4D plane rotations, the pinhole projection and Eq. 55-56 as public ``wp.func`` device
+  functions (float32 and float64 overloads of one name; no kernels, no ``KERNELS`` table), called by
+  :mod:`.rotation`, :mod:`.camera` and :mod:`.sensor_map`.
 """

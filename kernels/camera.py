@@ -7,7 +7,8 @@ is the project's reading of the paper's ``K . chi`` in Eq. 51-54 (docs/equations
 
 Element kernels run over a 4-D batch launch (``relvis_warp._arrays``); row kernels (last argument
 ``chunk``) loop over ``chunk`` elements of the innermost dimension, a whole row per thread on the CPU.
-Invalid inputs give NaN instead of raising, so every kernel is graph-safe.
+Invalid inputs give NaN instead of raising, so every kernel is graph-safe. K (``intrinsic_matrix``) and the
+projection of a 3D point (``project``) are the device functions of :mod:`.func_geometry`, called here.
 """
 
 
@@ -15,6 +16,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import func_geometry as _g
 from .common import FLOATS, count_invalid, flat_index
 from .common import KERNELS as _COMMON
 from .registry import KernelTable
@@ -32,21 +34,12 @@ def _build(T):
     m55 = wp.types.matrix((5, 5), T)
     zero = T(0.0)
     one = T(1.0)
-    nan = T(float("nan"))
     sfx = T.__name__
     nan_m33 = _COMMON[T].nan_m33
-
-    @wp.func
-    def positive(x: T) -> wp.bool:
-        # NaN fails the comparison; inf is excluded explicitly
-        return x > zero and wp.isfinite(x)
-
-    @wp.func
-    def intrinsic_mat(fx: T, fy: T, cx: T, cy: T, skew: T) -> m33:
-        """Eq. 49: K = [[fx, gamma, u0], [0, fy, v0], [0, 0, 1]]; NaN unless fx, fy > 0 and all are finite."""
-        if not (positive(fx) and positive(fy) and wp.isfinite(cx) and wp.isfinite(cy) and wp.isfinite(skew)):
-            return nan_m33()
-        return m33(fx, skew, cx, zero, fy, cy, zero, zero, one)
+    positive = _g.positive
+    intrinsic_mat = _g.intrinsic_matrix
+    finish_pixel = _g.finish_pixel
+    project = _g.project
 
     @wp.func
     def k4_rows(K: m33, D: m55, r: int, c: int) -> T:
@@ -138,34 +131,16 @@ def _build(T):
             h = K[i, j, k, l] @ (R[i, j, k, l] @ v3(x[1], x[2], x[3]))
             out[i, j, k, l] = v4(x[0], h[0], h[1], h[2])
 
-    @wp.func
-    def finish_pixel(h: v3, w: T) -> v3:
-        """(u, v, ok) from a homogeneous image point h of a point with homogeneous weight w.
-
-        In front of the camera: h[2] > 0 for w >= 0 (X and -X are the same homogeneous point, so a negative
-        weight flips the sign); w = 0 is a direction, projected to its vanishing point when it points forward.
-        """
-        d = h[2]
-        if w < zero:
-            d = -d
-        if d > zero:
-            u = h[0] / h[2]
-            v = h[1] / h[2]
-            if wp.isfinite(u) and wp.isfinite(v):
-                return v3(u, v, one)
-        return v3(nan, nan, zero)
-
     @wp.kernel(enable_backward=False, name=f"_project_34_3_{sfx}")
     def _project_34_3(M: wp.array4d(dtype=m34), X: wp.array4d(dtype=v3), out: wp.array4d(dtype=v2),
                       valid: wp.array4d(dtype=wp.uint8), chunk: int):
         i, j, k, c = wp.tid()
         l0 = c * chunk
         for l in range(l0, wp.min(l0 + chunk, out.shape[3])):
-            x = X[i, j, k, l]
-            h = M[i, j, k, l] @ v4(x[0], x[1], x[2], one)
-            r = finish_pixel(h, one)
+            # project gives NaN depth exactly where the pixel is not a finite point in front
+            r = project(M[i, j, k, l], X[i, j, k, l])
             out[i, j, k, l] = v2(r[0], r[1])
-            valid[i, j, k, l] = wp.uint8(1) if r[2] > zero else wp.uint8(0)
+            valid[i, j, k, l] = wp.uint8(0) if wp.isnan(r[2]) else wp.uint8(1)
 
     @wp.kernel(enable_backward=False, name=f"_project_34_4_{sfx}")
     def _project_34_4(M: wp.array4d(dtype=m34), X: wp.array4d(dtype=v4), out: wp.array4d(dtype=v2),

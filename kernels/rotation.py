@@ -1,10 +1,9 @@
 """4D plane rotations (Eq. 27-32), 4D translation (Eq. 19-22) and the DoF-extended four-vector (Eq. 33).
 
-Index order is the library's ``[zeta, x, y, z]``; Eq. 27 prints its matrices in ``(x, y, z, zeta)``
-order, so each plane below is Eq. 27 after that permutation. A plane ``(a, b, s)`` rotates
-components a and b: ``M[a,a] = M[b,b] = cos``, ``M[a,b] = -s sin``, ``M[b,a] = s sin``, with the sign
-``s`` read off Eq. 27 as printed. The zeta-plane rotations are circular, as printed (they keep the
-Euclidean norm of R^4, not the Minkowski interval).
+Index order is the library's ``[zeta, x, y, z]``; the planes (``PLANES``, Eq. 27 permuted to that order), their
+products and the temporal angles and factor are the device functions of :mod:`.func_geometry`: these kernels call
+them, so a user kernel calling them gets the same bits. The zeta-plane rotations are circular, as printed (they keep
+the Euclidean norm of R^4, not the Minkowski interval).
 
 The scalar tau_Gamma of Eq. 19-33 is Gamma |beta| = sinh(rapidity) (docs/conventions.md).
 """
@@ -13,21 +12,13 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import func_geometry as _g
 from .common import FLOATS
 from .common import KERNELS as _COMMON
+from .func_geometry import PLANES
 from .lorentz import KERNELS as _LORENTZ
 from .lorentz import STRIDED_BLOCK
 from .registry import KernelTable
-
-# (a, b, sign) per plane, in Eq. 27's order of appearance; names are the rotation planes
-PLANES = {
-    "xy": (1, 2, 1),  # R_x,y = R_z(psi)
-    "xz": (1, 3, -1),  # R_x,z = R_y(theta)
-    "yz": (2, 3, 1),  # R_y,z = R_x(phi)
-    "zeta_z": (0, 3, 1),  # R_zeta,z = R_z(psi_tau)
-    "zeta_y": (0, 2, 1),  # R_zeta,y = R_y(theta_tau)
-    "zeta_x": (0, 1, -1),  # R_zeta,x = R_x(phi_tau)
-}
 
 
 def _build(T):
@@ -40,21 +31,16 @@ def _build(T):
     one = T(1.0)
     nan = T(float("nan"))
     sfx = T.__name__
-    lz = _LORENTZ[T]
-    valid_beta = lz.valid_beta_func
-    gamma_of_speed = lz.gamma_of_speed
+    valid_beta = _LORENTZ[T].valid_beta_func
     nan_m44 = _COMMON[T].nan_m44
-
-    @wp.func
-    def plane(a: int, b: int, s: T, angle: T) -> m44:
-        m = wp.identity(n=4, dtype=T)
-        c = wp.cos(angle)
-        sn = wp.sin(angle)
-        m[a, a] = c
-        m[b, b] = c
-        m[a, b] = zero - s * sn
-        m[b, a] = s * sn
-        return m
+    plane = _g.plane
+    spatial3 = _g.spatial3
+    temporal3 = _g.temporal3
+    tau_of = _g.tau_gamma
+    rotation4d = _g.rotation4d
+    rotate4d = _g.rotate4d
+    temporal_angles = _g.temporal_angles
+    temporal_factor = _g.temporal_factor
 
     @wp.func
     def plane_d(a: int, b: int, s: T, angle: T) -> m44:
@@ -68,32 +54,6 @@ def _build(T):
         m[b, a] = zero + s * c
         return m
 
-    @wp.func
-    def rot_vec(a: int, b: int, s: T, angle: T, x: v4) -> v4:
-        """``plane(a, b, s, angle) @ x`` without forming the matrix."""
-        c = wp.cos(angle)
-        sn = wp.sin(angle)
-        y = x
-        y[a] = c * x[a] - s * sn * x[b]
-        y[b] = s * sn * x[a] + c * x[b]
-        return y
-
-    @wp.func
-    def spatial3(psi: T, theta: T, phi: T) -> m44:
-        # R_1,3 = R_z(psi) R_y(theta) R_x(phi)
-        return plane(1, 2, one, psi) @ plane(1, 3, -one, theta) @ plane(2, 3, one, phi)
-
-    @wp.func
-    def temporal3(psi_t: T, theta_t: T, phi_t: T) -> m44:
-        # R_zeta = R_z(psi_tau) R_y(theta_tau) R_x(phi_tau), the zeta planes
-        return plane(0, 3, one, psi_t) @ plane(0, 2, one, theta_t) @ plane(0, 1, -one, phi_t)
-
-    @wp.func
-    def tau_of(b: v3) -> T:
-        # tau_Gamma = Gamma |beta| = sinh(chi)
-        bm = wp.sqrt(wp.dot(b, b))
-        return gamma_of_speed(bm) * bm
-
     @wp.kernel(enable_backward=False, name=f"_plane_rotation_{sfx}")
     def _plane_rotation(angle: wp.array4d(dtype=T), a: int, b: int, s: T, out: wp.array4d(dtype=m44)):
         i, j, k, l = wp.tid()
@@ -104,8 +64,8 @@ def _build(T):
                     psi_t: wp.array4d(dtype=T), theta_t: wp.array4d(dtype=T), phi_t: wp.array4d(dtype=T),
                     out: wp.array4d(dtype=m44)):
         i, j, k, l = wp.tid()
-        out[i, j, k, l] = spatial3(psi[i, j, k, l], theta[i, j, k, l], phi[i, j, k, l]) @ temporal3(
-            psi_t[i, j, k, l], theta_t[i, j, k, l], phi_t[i, j, k, l])
+        out[i, j, k, l] = rotation4d(psi[i, j, k, l], theta[i, j, k, l], phi[i, j, k, l], psi_t[i, j, k, l],
+                                     theta_t[i, j, k, l], phi_t[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_rotate4d_{sfx}")
     def _rotate4d(x: wp.array4d(dtype=v4), psi: wp.array4d(dtype=T), theta: wp.array4d(dtype=T),
@@ -114,13 +74,8 @@ def _build(T):
         i, j, k, c = wp.tid()
         l0 = c * chunk
         for l in range(l0, wp.min(l0 + chunk, out.shape[3])):
-            # Eq. 28 applied right to left: the zeta planes first, then R_x(phi), R_y(theta), R_z(psi)
-            v = rot_vec(0, 1, -one, phi_t[i, j, k, l], x[i, j, k, l])
-            v = rot_vec(0, 2, one, theta_t[i, j, k, l], v)
-            v = rot_vec(0, 3, one, psi_t[i, j, k, l], v)
-            v = rot_vec(2, 3, one, phi[i, j, k, l], v)
-            v = rot_vec(1, 3, -one, theta[i, j, k, l], v)
-            out[i, j, k, l] = rot_vec(1, 2, one, psi[i, j, k, l], v)
+            out[i, j, k, l] = rotate4d(x[i, j, k, l], psi[i, j, k, l], theta[i, j, k, l], phi[i, j, k, l],
+                                       psi_t[i, j, k, l], theta_t[i, j, k, l], phi_t[i, j, k, l])
 
     # float64 keeps its 16 matrix entries in 32 registers: 3 blocks (85 registers) instead of 4 (64) avoids spills
     blocks = 3 if T == wp.float64 else 4
@@ -134,8 +89,8 @@ def _build(T):
         # applied as lorentz.transform applies it (m x + 0: the zero translation too, so -0 comes out as +0 there)
         t = wp.tid()
         n = out.shape[0]
-        m = spatial3(psi[0, 0, 0, 0], theta[0, 0, 0, 0], phi[0, 0, 0, 0]) @ temporal3(
-            psi_t[0, 0, 0, 0], theta_t[0, 0, 0, 0], phi_t[0, 0, 0, 0])
+        m = rotation4d(psi[0, 0, 0, 0], theta[0, 0, 0, 0], phi[0, 0, 0, 0], psi_t[0, 0, 0, 0], theta_t[0, 0, 0, 0],
+                       phi_t[0, 0, 0, 0])
         z = v4(zero, zero, zero, zero)
         i = int(t)
         # two vectors per step, both loads before either store (out may alias x): twice the loads in flight
@@ -152,11 +107,7 @@ def _build(T):
     def _temporal_angles(psi: wp.array4d(dtype=T), theta: wp.array4d(dtype=T), phi: wp.array4d(dtype=T),
                          beta: wp.array4d(dtype=v3), out: wp.array4d(dtype=v3)):
         i, j, k, l = wp.tid()
-        b = beta[i, j, k, l]
-        if valid_beta(b):
-            out[i, j, k, l] = v3(psi[i, j, k, l], theta[i, j, k, l], phi[i, j, k, l]) * (one + tau_of(b))
-        else:
-            out[i, j, k, l] = v3(nan, nan, nan)
+        out[i, j, k, l] = temporal_angles(psi[i, j, k, l], theta[i, j, k, l], phi[i, j, k, l], beta[i, j, k, l])
 
     @wp.kernel(enable_backward=False, name=f"_rotation4d_factored_{sfx}")
     def _rotation4d_factored(psi: wp.array4d(dtype=T), theta: wp.array4d(dtype=T), phi: wp.array4d(dtype=T),
@@ -192,13 +143,8 @@ def _build(T):
     @wp.kernel(enable_backward=False, name=f"_temporal_factor_{sfx}")
     def _temporal_factor(beta: wp.array4d(dtype=v3), inverse: int, out: wp.array4d(dtype=T)):
         i, j, k, l = wp.tid()
-        b = beta[i, j, k, l]
-        if valid_beta(b):
-            t = tau_of(b)
-            f = wp.sqrt(one + t * t)  # Eq. 22: T_1,4 / T_1,3
-            out[i, j, k, l] = one / f if inverse != 0 else f
-        else:
-            out[i, j, k, l] = nan
+        f = temporal_factor(beta[i, j, k, l])  # Eq. 22: T_1,4 / T_1,3; NaN (either way) for an invalid velocity
+        out[i, j, k, l] = one / f if inverse != 0 else f
 
     @wp.func
     def t_zeta(tr: v3, b: v3) -> T:
@@ -259,4 +205,4 @@ def _build(T):
 #: kernels by Warp scalar type, declared at import (one overload per float dtype)
 KERNELS = KernelTable(_build, keys=FLOATS)
 
-__all__ = ["PLANES", "KERNELS"]
+__all__ = ["PLANES", "KERNELS"]  # PLANES: func_geometry's table, kept here for relvis_warp.rotation

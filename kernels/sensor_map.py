@@ -6,7 +6,8 @@ lambda = scale * (1 - r), scale = 128 / delta (the paper's delta_max / 2; docs/c
 Eq. 56 on normalised intensities (c = 1): I = I_n / 255, l = lambda / 255, I_s = (I + l) / 2,
 Lambda_t = (I_s + l) / (1 + I_s l), output round(255 Lambda_t) (half up) as uint8. For a fixed lambda this
 is a function of one byte, so a sensor map is a gather through a 256-entry table per axis, and a map's
-histogram is the image's histogram pushed through that table (no pixel pass).
+histogram is the image's histogram pushed through that table (no pixel pass). Both formulas are the device
+functions of :mod:`.func_geometry` (``eq55_lambda``'s formula, ``eq56_value``), called here.
 """
 
 from types import SimpleNamespace
@@ -14,6 +15,8 @@ from types import SimpleNamespace
 import warp as wp
 
 from . import swar as S
+from .func_geometry import eq55_formula
+from .func_geometry import eq56_value as map_value  # Eq. 56 for one byte value; a non-finite lambda maps to 0
 from .registry import KernelTable
 
 __all__ = [
@@ -57,7 +60,7 @@ def intensity(sp: wp.float64, sc: wp.float64, scale: wp.float64, eps: wp.float64
         if zero_policy == ZERO_PREVIOUS and wp.isfinite(prev):
             lam = prev
     else:
-        lam = scale * (wp.float64(1.0) - (sp - sc) / den)
+        lam = eq55_formula(sp, sc, scale, den)
     return range_lambda(lam, range_policy)
 
 
@@ -82,25 +85,6 @@ def table_value(v: int, lam: wp.float64, range_policy: int) -> wp.uint8:
     if range_policy == RANGE_BLACK and (lam < wp.float64(0.0) or lam > wp.float64(255.0)):
         return wp.uint8(0)
     return map_value(v, lam)
-
-
-@wp.func
-def map_value(v: int, lam: wp.float64) -> wp.uint8:
-    """Eq. 56 for one byte value ``v``; a non-finite lambda maps to 0."""
-    if not wp.isfinite(lam):
-        return wp.uint8(0)
-    # 255 t with i = v / 255, l = lam / 255, i_s = (i + l) / 2, t = (i_s + l) / (1 + i_s l), cleared of fractions:
-    # 255 t = 65025 (v + 3 lam) / (130050 + (v + lam) lam). For an integer lambda both are exact integers in float64,
-    # so the half-up rounding below is exact: a tie (e.g. v = 215, lam = 108 gives 212.5) rounds the same on every
-    # device, whatever FMA contraction the compiler does (the unfactored form rounded it down on CUDA)
-    num = wp.float64(65025.0) * (wp.float64(v) + wp.float64(3.0) * lam)
-    den = wp.float64(130050.0) + (wp.float64(v) + lam) * lam
-    q = wp.floor(num / den)
-    r = num - q * den
-    # r < 0: the division rounded up onto the integer q, whose fraction below it rounds up to q anyway
-    if wp.float64(2.0) * r >= den:
-        q = q + wp.float64(1.0)
-    return wp.uint8(wp.clamp(q, wp.float64(0.0), wp.float64(255.0)))
 
 
 # -- uint8 data as uint32 words, and byte-lane arithmetic (the CUDA kernels; each has a portable CPU form) -----

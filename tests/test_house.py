@@ -170,7 +170,8 @@ def test_no_import_cycle():
 
 
 @pytest.mark.parametrize("name", sorted(n for n in MODULES if n.startswith("relvis_warp.kernels.")
-                                        and n.rpartition(".")[2] not in ("registry", "common", "swar")))
+                                        and n.rpartition(".")[2] not in ("registry", "common", "swar")
+                                        and not n.rpartition(".")[2].startswith("func_")))  # device functions only
 def test_kernel_modules_register_one_way(name):
     tree = ast.parse(MODULES[name].read_text())
     def is_kernel(d):  # @wp.kernel or @wp.kernel(...)
