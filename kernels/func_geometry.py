@@ -80,14 +80,26 @@ def _define(T, f64):
         return m
 
     @wp.func
+    def pick(i: int, a: int, b: int, ya: T, yb: T, xi: T) -> T:
+        """Component i of a plane rotation's result: the rotated a or b component, else x's own."""
+        if i == a:
+            return ya
+        if i == b:
+            return yb
+        return xi
+
+    @wp.func
     def rot_vec(a: int, b: int, s: T, angle: T, x: v4) -> v4:
         """``plane(a, b, s, angle) @ x`` without forming the matrix."""
         c = wp.cos(angle)
         sn = wp.sin(angle)
-        y = x
-        y[a] = c * x[a] - s * sn * x[b]
-        y[b] = s * sn * x[a] + c * x[b]
-        return y
+        xa = x[a]
+        xb = x[b]
+        ya = c * xa - s * sn * xb
+        yb = s * sn * xa + c * xb
+        # a new vector, not y = x; y[a] = ...: Warp's adjoint of a component store at a run-time index is wrong
+        return v4(pick(0, a, b, ya, yb, x[0]), pick(1, a, b, ya, yb, x[1]), pick(2, a, b, ya, yb, x[2]),
+                  pick(3, a, b, ya, yb, x[3]))
 
     @wp.func
     def rotation_xy(angle: T) -> m44:

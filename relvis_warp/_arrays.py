@@ -330,8 +330,9 @@ def read_arg(name: str, value, inner: Sequence[int | None] = (), *, allow_int: b
 
             if torch.is_grad_enabled():
                 raise NotDifferentiableError(
-                    f"{name} requires grad; relvis_warp functions are not differentiable yet: pass {name}.detach() "
-                    f"(or call under torch.no_grad())")
+                    f"{name} requires grad, and this function is forward-only (the differentiable ones: boost, "
+                    f"boost_matrix, rotation4d, rotate4d, transform, projection): pass {name}.detach() (or call under "
+                    f"torch.no_grad())")
             value = value.detach()
         src, zero_d = _device_0d(value)
         dev, _ = _scalar_view(wp.from_torch(src))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import doctest
 import importlib
+import json
 import os
 import subprocess
 import sys
@@ -94,6 +95,30 @@ def test_torch_interop(tmp_path):
     else:
         assert "boost output is the preallocated tensor: True" in r.stdout
         assert "(= 128 pixels)" in r.stdout
+
+
+def test_user_kernel(tmp_path):
+    out = tmp_path / "uk"
+    r = _script("user_kernel.py", "--device", "cpu", "--n", "500", "--out", str(out), tmp_path=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "boost equals relvis_warp.boost (to rounding): True; pixels equal project_points: True" in r.stdout
+    assert (out / "particles.npz").is_file()
+
+
+@pytest.mark.parametrize("backend", ["warp", "auto"])
+def test_fit_velocity(backend, tmp_path):
+    out = tmp_path / "fit"
+    r = _script("fit_velocity.py", "--device", "cpu", "--backend", backend, "--n", "256", "--steps", "100",
+                "--out", str(out), tmp_path=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["max_error"] < 1e-3 and fit["device"] == "cpu"
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        assert fit["backend"] == "warp"
+    else:
+        assert fit["backend"] == ("warp" if backend == "warp" else "torch")
 
 
 def test_simulation_loop(tmp_path):

@@ -226,3 +226,50 @@ def test_kernels_use_these_functions():
     for T in (wp.float32, wp.float64):
         ns = k.KERNELS[T]
         assert ns.boost_vec is rf.boost and ns.boost_mat is rf.boost_matrix and ns.valid_beta_func is rf.valid_beta
+
+
+@wp.kernel
+def k_user_step(p: wp.array(dtype=wp.vec4d), beta: wp.array(dtype=wp.vec3d), M: wp.array(dtype=wp.types.matrix((3, 4),
+                wp.float64)), angle: wp.array(dtype=wp.float64), p_out: wp.array(dtype=wp.vec4d),
+                pix: wp.array(dtype=wp.vec3d)):
+    # a simulation step of the kind the device functions are for: rotate, boost, project, all per thread
+    i = wp.tid()
+    q = rf.rotate4d(p[i], angle[0], wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0),
+                    wp.float64(0.0))
+    b = rf.boost(q, beta[0])
+    p_out[i] = b
+    pix[i] = rf.project(M[0], wp.vec3d(b[1], b[2], b[3]))
+
+
+def test_cuda_graph_of_a_user_kernel(rng):
+    """A user kernel calling rotate4d, boost and project captured as a CUDA graph: each replay gives the eager
+    launch's results, and a device-side input change between replays is picked up (nothing baked in)."""
+    if wp.get_cuda_device_count() == 0:
+        pytest.skip("needs a CUDA device")
+    from relvis_warp import camera, rotation
+
+    dev = "cuda:0"
+    n = 1000
+    p = np.c_[rng.uniform(0, 5, n), rng.uniform(-2, 2, (n, 2)), rng.uniform(20, 40, n)]
+    K = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
+    M = np.asarray(camera.projection(K, np.eye(3), np.zeros(3)))
+    pa = wp.array(p, dtype=wp.vec4d, device=dev)
+    ba = wp.array(np.array([[0.0, 0.1, 0.6]]), dtype=wp.vec3d, device=dev)
+    Ma = wp.array(M[None], dtype=wp.types.matrix((3, 4), wp.float64), device=dev)
+    ang = wp.array(np.array([0.2]), dtype=wp.float64, device=dev)
+    po = wp.full(n, wp.vec4d(-7.0, -7.0, -7.0, -7.0), dtype=wp.vec4d, device=dev)
+    pix = wp.full(n, wp.vec3d(-7.0, -7.0, -7.0), dtype=wp.vec3d, device=dev)
+    args = [pa, ba, Ma, ang, po, pix]
+    wp.launch(k_user_step, dim=n, inputs=args, device=dev)  # load the module outside the capture
+    with wp.ScopedCapture(device=dev) as cap:
+        wp.launch(k_user_step, dim=n, inputs=args, device=dev)
+    for a in (0.2, -0.4):
+        ang.assign(np.array([a]))
+        po.fill_(wp.vec4d(-7.0, -7.0, -7.0, -7.0))
+        wp.capture_launch(cap.graph)
+        wp.synchronize_device(dev)
+        q = np.asarray(rotation.rotate4d(p, a, 0.0, 0.0, 0.0, 0.0, 0.0))
+        want = np.asarray(lorentz.boost(q, np.array([0.0, 0.1, 0.6])))
+        np.testing.assert_allclose(po.numpy(), want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(pix.numpy()[:, :2], np.asarray(camera.project_points(M, want[:, 1:])),
+                                   rtol=1e-12, atol=1e-9)

@@ -5,11 +5,11 @@ tolerances. Outputs start as a sentinel no function returns, so an element left 
 import numpy as np
 import warp as wp
 from conftest import tol
+from relvis_warp.kernels import func_geometry as fg
 from test_lorentz import random_beta
 
 import relvis_warp as rv
 from relvis_warp import camera, frames, rotation
-from relvis_warp.kernels import func_geometry as fg
 
 SENTINEL = -12345.0  # finite, never a rotation entry, pixel, factor or lambda below
 NAMES = ("rotation_xy", "rotation_xz", "rotation_yz", "rotation_zeta_z", "rotation_zeta_y", "rotation_zeta_x")

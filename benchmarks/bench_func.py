@@ -1,0 +1,152 @@
+"""A user kernel calling ``relvis_warp.func.boost`` against the batch ``relvis_warp.boost``, and the cost of the
+boost's gradient (Warp's adjoint) against its forward pass.
+
+Contenders, on the same contiguous four-vectors and one velocity:
+
+* ``batch``: ``rv.boost(x, beta, out=out, check=False)`` (on the CPU at 1 thread and at every core: its row bands
+  run on a thread pool; a user's Warp CPU launch runs on one thread);
+* ``user``: a user kernel, one thread per vector, ``out[i] = rf.boost(x[i], beta)``;
+* ``user loop``: a user kernel, one thread per row of ``chunk`` vectors, looping ``rf.boost`` over its row;
+* ``grad forward`` / ``grad backward``: the differentiable kernel that ``rv.boost`` runs when an argument requires
+  grad, forward and adjoint launch (``adjoint=True``), the adjoint with the velocity's gradient (one vec3, every
+  thread adding into it atomically) and the four-vectors'; ``grad fwd each`` / ``grad bwd each`` the same with one
+  velocity per vector.
+
+Run: ``python benchmarks/bench_func.py [--device cuda:0] [--n 4194304] [--rounds 15]``: the contenders' samples
+are taken round-robin (each once per round), the median per contender; every sample ends with a device sync, and
+each kernel is compiled and run once before the first round. ``pytest benchmarks/bench_func.py`` gives the same
+calls through pytest-benchmark.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import pytest
+import warp as wp
+from relvis_warp.kernels import autodiff as _ad
+
+import relvis_warp as rv
+from relvis_warp import func as rf
+from relvis_warp.bench.harness import device_time, round_robin
+from relvis_warp.parallel import set_cpu_threads
+
+CHUNK = 64  # vectors per thread of the "user loop" kernel
+
+
+@wp.kernel(enable_backward=False)
+def user_boost(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), out: wp.array(dtype=wp.vec4f)):
+    i = wp.tid()
+    out[i] = rf.boost(x[i], beta[0])
+
+
+@wp.kernel(enable_backward=False)
+def user_boost_loop(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), chunk: int,
+                    out: wp.array(dtype=wp.vec4f)):
+    t = wp.tid()
+    b = beta[0]
+    for i in range(t * chunk, wp.min(t * chunk + chunk, x.shape[0])):
+        out[i] = rf.boost(x[i], b)
+
+
+def contenders(device, n: int, seed: int = 0) -> dict:
+    """``{name: fn}``, each ``fn()`` one call of that contender on ``n`` float32 four-vectors on ``device``."""
+    device = wp.get_device(device)
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, 4)).astype(np.float32)
+    beta = np.array([0.3, -0.2, 0.5], np.float32)
+    wx = wp.array(x, dtype=wp.vec4f, device=device)
+    wb = wp.array(beta[None], dtype=wp.vec3f, device=device)
+    out = wp.empty_like(wx)
+    # the gradient path's kernel on scalar (n, 4) views, as relvis_warp._autodiff launches it
+    k = _ad.KERNELS[wp.float32].boost
+    xs = wp.array(x, dtype=wp.float32, device=device)
+    bs = wp.array(beta[None], dtype=wp.float32, device=device)
+    ys = wp.empty((n, 4), dtype=wp.float32, device=device)
+    ib = wp.array(np.zeros(n, np.int32), dtype=wp.int32, device=device)  # every vector reads the one velocity
+    none = wp.empty(0, dtype=wp.int32, device=device)
+    gx, gb, gy = wp.zeros_like(xs), wp.zeros_like(bs), wp.ones_like(ys)
+    args = [xs, none, bs, ib, wp.float32(1.0)]
+    adj = [gx, None, gb, None, wp.float32(0.0)]
+    # the same with one velocity per vector (no shared gradient to add into)
+    be = wp.array(np.broadcast_to(beta, (n, 3)).copy(), dtype=wp.float32, device=device)
+    gbe = wp.zeros_like(be)
+    args_e = [xs, none, be, none, wp.float32(1.0)]
+    adj_e = [gx, None, gbe, None, wp.float32(0.0)]
+    rows = (n + CHUNK - 1) // CHUNK
+    fns = {
+        "batch": lambda: rv.boost(wx, wb, out=out, check=False),
+        "user": lambda: wp.launch(user_boost, dim=n, inputs=[wx, wb, out], device=device),
+        "user loop": lambda: wp.launch(user_boost_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
+        "grad forward": lambda: wp.launch(k, dim=n, inputs=args, outputs=[ys], device=device),
+        "grad backward": lambda: wp.launch(k, dim=n, inputs=args, outputs=[ys], adj_inputs=adj, adj_outputs=[gy],
+                                           adjoint=True, device=device),
+        "grad fwd each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], device=device),
+        "grad bwd each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], adj_inputs=adj_e, adj_outputs=[gy],
+                                           adjoint=True, device=device),
+    }
+    ref = np.asarray(rv.boost(x, beta, device="cpu"))
+    for name, fn in fns.items():  # compile, load, and check each once before any timing
+        fn()
+        wp.synchronize_device(device)
+        if name in ("batch", "user", "user loop"):
+            np.testing.assert_allclose(out.numpy(), ref, rtol=1e-5, atol=1e-5, err_msg=name)
+    np.testing.assert_allclose(ys.numpy(), ref, rtol=1e-5, atol=1e-5)
+    return fns
+
+
+def measure(device, n: int, rounds: int, reps: int) -> dict:
+    """Median seconds per call of each contender (round-robin), plus the batch at one CPU thread on the CPU."""
+    fns = contenders(device, n)
+    samplers = {name: (lambda f=fn: device_time(device, f, reps)) for name, fn in fns.items()}
+    if wp.get_device(device).is_cpu:
+        def one_thread(f=fns["batch"]):
+            set_cpu_threads(1)
+            try:
+                return device_time(device, f, reps)
+            finally:
+                set_cpu_threads(None)
+
+        samplers = {"batch 1 thread": one_thread} | samplers
+    return round_robin(samplers, rounds)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--n", type=int, default=1 << 22, help="four-vectors (default 4M)")
+    ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--reps", type=int, default=None, help="calls per sample (default 1 on the CPU, 20 on CUDA)")
+    args = ap.parse_args(argv)
+    dev = wp.get_device(args.device)
+    reps = args.reps or (20 if dev.is_cuda else 1)
+    med = measure(dev, args.n, args.rounds, reps)
+    gbytes = 32 * args.n / 1e9  # a float32 four-vector read and written
+    name = dev.name if dev.is_cuda else "CPU"
+    print(f"{dev} ({name}), n = {args.n}, float32, {args.rounds} rounds x {reps} calls, medians")
+    print(f"{'contender':<16} {'ms':>9} {'GB/s':>8} {'vs batch':>9}")
+    for k, t in med.items():
+        print(f"{k:<16} {t * 1e3:9.3f} {gbytes / t:8.1f} {med['batch'] / t:9.2f}")
+    print(f"backward / forward (grad kernel): one velocity {med['grad backward'] / med['grad forward']:.2f}, one per "
+          f"vector {med['grad bwd each'] / med['grad fwd each']:.2f}; backward / batch forward: "
+          f"{med['grad backward'] / med['batch']:.2f}")
+    return 0
+
+
+# -- pytest-benchmark ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["batch", "user", "user loop", "grad forward", "grad backward", "grad fwd each",
+                                  "grad bwd each"])
+def test_func_boost(benchmark, bench_device, name):
+    n = 1 << 20
+    fn = contenders(bench_device, n)[name]
+    benchmark.group = f"func boost {bench_device} float32 n={n}"
+    benchmark.extra_info.update(kernel="boost", impl=name, n=n, dtype="float32", device=bench_device, bytes=32 * n)
+    benchmark(lambda: (fn(), wp.synchronize_device(bench_device)))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Differentiable kernels of the 4D model: boost, boost matrix, 4D rotation (matrix and applied), affine transform
+and the camera matrix, each one thread per batch element with Warp's adjoint (``enable_backward``).
+
+The forward kernels of the other modules are forward-only (``enable_backward=False``) and tuned (row kernels, raw
+pointers, grid-stride loops); these are the plain per-element form for the gradient path
+(``relvis_warp._autodiff``), built from the same device functions (``relvis_warp.func``), so their values equal the
+forward kernels'. Arguments are contiguous ``(n, ...)`` views; ``i<name>`` maps a batch element to its element of
+``<name>`` (a broadcast), or is empty for the identity. Warp's adjoint of an array read adds into the gradient
+atomically, so a broadcast argument's gradient sums over the elements that read it.
+"""
+
+from types import SimpleNamespace
+
+import warp as wp
+
+from . import func_geometry as _fg
+from . import func_lorentz as _fl
+from .common import FLOATS
+from .registry import KernelTable
+
+
+@wp.func
+def at(ix: wp.array(dtype=wp.int32), t: int) -> int:
+    """The argument element that batch element ``t`` reads: ``ix[t]``, or ``t`` when ``ix`` is empty."""
+    if ix.shape[0] == 0:
+        return t
+    return ix[t]
+
+
+def _build(T):
+    v3 = wp.types.vector(3, T)
+    v4 = wp.types.vector(4, T)
+    m44 = wp.types.matrix((4, 4), T)
+    m33 = wp.types.matrix((3, 3), T)
+    sfx = T.__name__
+    zero = T(0.0)
+    one = T(1.0)
+    nan = T(float("nan"))
+    idx = wp.array(dtype=wp.int32)
+    a1 = wp.array(dtype=T)
+    a2 = wp.array2d(dtype=T)
+    a3 = wp.array3d(dtype=T)
+
+    @wp.func
+    def load3(a: a2, i: int) -> v3:
+        return v3(a[i, 0], a[i, 1], a[i, 2])
+
+    @wp.func
+    def load4(a: a2, i: int) -> v4:
+        return v4(a[i, 0], a[i, 1], a[i, 2], a[i, 3])
+
+    @wp.func
+    def load44(a: a3, i: int) -> m44:
+        m = m44()
+        for r in range(4):
+            for c in range(4):
+                m[r, c] = a[i, r, c]
+        return m
+
+    @wp.func
+    def load33(a: a3, i: int) -> m33:
+        m = m33()
+        for r in range(3):
+            for c in range(3):
+                m[r, c] = a[i, r, c]
+        return m
+
+    @wp.func
+    def store4(a: a2, i: int, v: v4):
+        for c in range(4):
+            a[i, c] = v[c]
+
+    @wp.func
+    def store44(a: a3, i: int, m: m44):
+        for r in range(4):
+            for c in range(4):
+                a[i, r, c] = m[r, c]
+
+    @wp.kernel(name=f"_boost_ad_{sfx}")
+    def _boost(x: a2, ix: idx, beta: a2, ibeta: idx, sign: T, out: a2):
+        t = wp.tid()
+        store4(out, t, _fl.boost(load4(x, at(ix, t)), sign * load3(beta, at(ibeta, t))))
+
+    @wp.kernel(name=f"_boost_matrix_ad_{sfx}")
+    def _boost_matrix(beta: a2, ibeta: idx, sign: T, out: a3):
+        t = wp.tid()
+        store44(out, t, _fl.boost_matrix(sign * load3(beta, at(ibeta, t))))
+
+    @wp.kernel(name=f"_axis_boost_matrix_ad_{sfx}")
+    def _axis_boost_matrix(speed: a1, ispeed: idx, axis: int, sign: T, out: a3):
+        # the forward kernel's formula (kernels.lorentz._axis_boost_matrix): Eq. 4-6 along one axis
+        t = wp.tid()
+        b = sign * speed[at(ispeed, t)]
+        m = wp.identity(n=4, dtype=T)
+        if not (wp.abs(b) < one):
+            m = m * nan
+        else:
+            g = one / wp.sqrt((one - wp.abs(b)) * (one + wp.abs(b)))
+            c = axis + 1
+            m[0, 0] = g
+            m[c, c] = g
+            m[0, c] = zero - g * b
+            m[c, 0] = zero - g * b
+        store44(out, t, m)
+
+    @wp.kernel(name=f"_rotation4d_ad_{sfx}")
+    def _rotation4d(psi: a1, ipsi: idx, theta: a1, itheta: idx, phi: a1, iphi: idx, psi_t: a1, ipsi_t: idx,
+                    theta_t: a1, itheta_t: idx, phi_t: a1, iphi_t: idx, out: a3):
+        t = wp.tid()
+        store44(out, t, _fg.rotation4d(psi[at(ipsi, t)], theta[at(itheta, t)], phi[at(iphi, t)],
+                                       psi_t[at(ipsi_t, t)], theta_t[at(itheta_t, t)], phi_t[at(iphi_t, t)]))
+
+    @wp.kernel(name=f"_rotate4d_ad_{sfx}")
+    def _rotate4d(x: a2, ix: idx, psi: a1, ipsi: idx, theta: a1, itheta: idx, phi: a1, iphi: idx, psi_t: a1,
+                  ipsi_t: idx, theta_t: a1, itheta_t: idx, phi_t: a1, iphi_t: idx, out: a2):
+        t = wp.tid()
+        store4(out, t, _fg.rotate4d(load4(x, at(ix, t)), psi[at(ipsi, t)], theta[at(itheta, t)], phi[at(iphi, t)],
+                                    psi_t[at(ipsi_t, t)], theta_t[at(itheta_t, t)], phi_t[at(iphi_t, t)]))
+
+    @wp.kernel(name=f"_transform_ad_{sfx}")
+    def _transform(x: a2, ix: idx, L: a3, iL: idx, a: a2, ia: idx, out: a2):
+        # a is (0, 4) for L x alone: no "+ 0" that would turn -0 into +0, as the forward kernel
+        t = wp.tid()
+        y = load44(L, at(iL, t)) @ load4(x, at(ix, t))
+        if a.shape[0] > 0:
+            y = y + load4(a, at(ia, t))
+        store4(out, t, y)
+
+    @wp.kernel(name=f"_projection_ad_{sfx}")
+    def _projection(K: a3, iK: idx, R: a3, iR: idx, Tr: a2, iT: idx, out: a3):
+        # M = K [R | T] with the products of relvis_warp.camera.projection's kernel (K @ R, K @ T)
+        t = wp.tid()
+        kk = load33(K, at(iK, t))
+        kr = kk @ load33(R, at(iR, t))
+        kt = kk @ load3(Tr, at(iT, t))
+        for r in range(3):
+            for c in range(3):
+                out[t, r, c] = kr[r, c]
+            out[t, r, 3] = kt[r]
+
+    return SimpleNamespace(boost=_boost, boost_matrix=_boost_matrix, axis_boost_matrix=_axis_boost_matrix,
+                           rotation4d=_rotation4d, rotate4d=_rotate4d,
+                           transform=_transform, projection=_projection)
+
+
+#: differentiable kernels by Warp scalar type, declared at import
+KERNELS = KernelTable(_build, keys=FLOATS)
+
+__all__ = ["KERNELS"]
