@@ -7,10 +7,12 @@ Contenders, on the same contiguous four-vectors and one velocity:
   run on a thread pool; a user's Warp CPU launch runs on one thread);
 * ``user``: a user kernel, one thread per vector, ``out[i] = rf.boost(x[i], beta)``;
 * ``user loop``: a user kernel, one thread per row of ``chunk`` vectors, looping ``rf.boost`` over its row;
+* ``user matrix loop``: the same, forming ``rf.boost_matrix`` once per thread and applying it (``m @ x[i]``);
 * ``grad forward`` / ``grad backward``: the differentiable kernel that ``rv.boost`` runs when an argument requires
-  grad, forward and adjoint launch (``adjoint=True``), the adjoint with the velocity's gradient (one vec3, every
-  thread adding into it atomically) and the four-vectors'; ``grad fwd each`` / ``grad bwd each`` the same with one
-  velocity per vector.
+  grad, and its backward pass (``relvis_warp._autodiff.boost_backward``: the four-vectors' and the velocity's
+  gradients, the velocity's summed per block on CUDA), as the torch path runs it (fresh gradients);
+  ``grad fwd each`` / ``grad bwd each`` the same with one velocity per vector, and ``generated adj each`` Warp's
+  generated adjoint of the forward kernel (``adjoint=True``), which the hand-written pass replaces.
 
 Run: ``python benchmarks/bench_func.py [--device cuda:0] [--n 4194304] [--rounds 15]``: the contenders' samples
 are taken round-robin (each once per round), the median per contender; every sample ends with a device sync, and
@@ -30,6 +32,7 @@ from relvis_warp.kernels import autodiff as _ad
 
 import relvis_warp as rv
 from relvis_warp import func as rf
+from relvis_warp._autodiff import boost_backward
 from relvis_warp.bench.harness import device_time, round_robin
 from relvis_warp.parallel import set_cpu_threads
 
@@ -51,6 +54,15 @@ def user_boost_loop(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f),
         out[i] = rf.boost(x[i], b)
 
 
+@wp.kernel(enable_backward=False)
+def user_matrix_loop(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), chunk: int,
+                     out: wp.array(dtype=wp.vec4f)):
+    t = wp.tid()
+    m = rf.boost_matrix(beta[0])  # one velocity: the matrix once per thread, as the batch row kernels do
+    for i in range(t * chunk, wp.min(t * chunk + chunk, x.shape[0])):
+        out[i] = m @ x[i]
+
+
 def contenders(device, n: int, seed: int = 0) -> dict:
     """``{name: fn}``, each ``fn()`` one call of that contender on ``n`` float32 four-vectors on ``device``."""
     device = wp.get_device(device)
@@ -60,38 +72,44 @@ def contenders(device, n: int, seed: int = 0) -> dict:
     wx = wp.array(x, dtype=wp.vec4f, device=device)
     wb = wp.array(beta[None], dtype=wp.vec3f, device=device)
     out = wp.empty_like(wx)
-    # the gradient path's kernel on scalar (n, 4) views, as relvis_warp._autodiff launches it
-    k = _ad.KERNELS[wp.float32].boost
-    xs = wp.array(x, dtype=wp.float32, device=device)
-    bs = wp.array(beta[None], dtype=wp.float32, device=device)
-    ys = wp.empty((n, 4), dtype=wp.float32, device=device)
+    # the gradient path's kernels on scalar (n, 4) views, as relvis_warp._autodiff launches them
+    T = wp.float32
+    k = _ad.KERNELS[T].boost
+    xs = wp.array(x, dtype=T, device=device)
+    bs = wp.array(beta[None], dtype=T, device=device)
+    ys = wp.empty((n, 4), dtype=T, device=device)
     ib = wp.array(np.zeros(n, np.int32), dtype=wp.int32, device=device)  # every vector reads the one velocity
     none = wp.empty(0, dtype=wp.int32, device=device)
     gx, gb, gy = wp.zeros_like(xs), wp.zeros_like(bs), wp.ones_like(ys)
-    args = [xs, none, bs, ib, wp.float32(1.0)]
-    adj = [gx, None, gb, None, wp.float32(0.0)]
-    # the same with one velocity per vector (no shared gradient to add into)
-    be = wp.array(np.broadcast_to(beta, (n, 3)).copy(), dtype=wp.float32, device=device)
+    args = [xs, none, bs, ib, T(1.0)]
+    # the same with one velocity per vector
+    be = wp.array(np.broadcast_to(beta, (n, 3)).copy(), dtype=T, device=device)
     gbe = wp.zeros_like(be)
-    args_e = [xs, none, be, none, wp.float32(1.0)]
-    adj_e = [gx, None, gbe, None, wp.float32(0.0)]
+    args_e = [xs, none, be, none, T(1.0)]
+    adj_e = [gx, None, gbe, None, T(0.0)]
+
+    def backward_shared():
+        gb.zero_()  # what the torch path allocates (3 numbers) for the block sums to add into
+        boost_backward(T, device, xs, none, bs, ib, 1.0, gy, gx, gb, 0)
+
     rows = (n + CHUNK - 1) // CHUNK
     fns = {
         "batch": lambda: rv.boost(wx, wb, out=out, check=False),
         "user": lambda: wp.launch(user_boost, dim=n, inputs=[wx, wb, out], device=device),
         "user loop": lambda: wp.launch(user_boost_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
+        "user matrix loop": lambda: wp.launch(user_matrix_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
         "grad forward": lambda: wp.launch(k, dim=n, inputs=args, outputs=[ys], device=device),
-        "grad backward": lambda: wp.launch(k, dim=n, inputs=args, outputs=[ys], adj_inputs=adj, adj_outputs=[gy],
-                                           adjoint=True, device=device),
+        "grad backward": backward_shared,
         "grad fwd each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], device=device),
-        "grad bwd each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], adj_inputs=adj_e, adj_outputs=[gy],
-                                           adjoint=True, device=device),
+        "grad bwd each": lambda: boost_backward(T, device, xs, none, be, none, 1.0, gy, gx, gbe, 0),
+        "generated adj each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], adj_inputs=adj_e,
+                                                adj_outputs=[gy], adjoint=True, device=device),
     }
     ref = np.asarray(rv.boost(x, beta, device="cpu"))
     for name, fn in fns.items():  # compile, load, and check each once before any timing
         fn()
         wp.synchronize_device(device)
-        if name in ("batch", "user", "user loop"):
+        if name in ("batch", "user", "user loop", "user matrix loop"):
             np.testing.assert_allclose(out.numpy(), ref, rtol=1e-5, atol=1e-5, err_msg=name)
     np.testing.assert_allclose(ys.numpy(), ref, rtol=1e-5, atol=1e-5)
     return fns
@@ -126,9 +144,9 @@ def main(argv=None) -> int:
     gbytes = 32 * args.n / 1e9  # a float32 four-vector read and written
     name = dev.name if dev.is_cuda else "CPU"
     print(f"{dev} ({name}), n = {args.n}, float32, {args.rounds} rounds x {reps} calls, medians")
-    print(f"{'contender':<16} {'ms':>9} {'GB/s':>8} {'vs batch':>9}")
+    print(f"{'contender':<18} {'ms':>9} {'GB/s':>8} {'vs batch':>9}")
     for k, t in med.items():
-        print(f"{k:<16} {t * 1e3:9.3f} {gbytes / t:8.1f} {med['batch'] / t:9.2f}")
+        print(f"{k:<18} {t * 1e3:9.3f} {gbytes / t:8.1f} {med['batch'] / t:9.2f}")
     print(f"backward / forward (grad kernel): one velocity {med['grad backward'] / med['grad forward']:.2f}, one per "
           f"vector {med['grad bwd each'] / med['grad fwd each']:.2f}; backward / batch forward: "
           f"{med['grad backward'] / med['batch']:.2f}")
@@ -138,8 +156,8 @@ def main(argv=None) -> int:
 # -- pytest-benchmark ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["batch", "user", "user loop", "grad forward", "grad backward", "grad fwd each",
-                                  "grad bwd each"])
+@pytest.mark.parametrize("name", ["batch", "user", "user loop", "user matrix loop", "grad forward", "grad backward",
+                                  "grad fwd each", "grad bwd each", "generated adj each"])
 def test_func_boost(benchmark, bench_device, name):
     n = 1 << 20
     fn = contenders(bench_device, n)[name]

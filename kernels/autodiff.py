@@ -32,6 +32,7 @@ def _build(T):
     v4 = wp.types.vector(4, T)
     m44 = wp.types.matrix((4, 4), T)
     m33 = wp.types.matrix((3, 3), T)
+    v8 = wp.types.vector(8, T)
     sfx = T.__name__
     zero = T(0.0)
     one = T(1.0)
@@ -75,6 +76,104 @@ def _build(T):
         for r in range(4):
             for c in range(4):
                 a[i, r, c] = m[r, c]
+
+    @wp.func
+    def boost_vjp_beta(x: v4, b: v3, g: v4, gm: T, c: T, dg: v3, dc: v3) -> v3:
+        """d(g . boost(x, b)) / db: the velocity's part of the boost's vector-Jacobian product (the four-vector's
+        part is boost(g, b), the passive boost matrix being symmetric). With k = c (b . x_s) - Gamma x_0 the boost
+        is y_0 = Gamma (x_0 - b . x_s), y_s = x_s + k b; ``gm`` = Gamma, ``c`` = Gamma^2 / (1 + Gamma) and their
+        gradients ``dg`` = Gamma^3 b, ``dc`` (:func:`velocity_terms`), hoisted where b is shared."""
+        xs = v3(x[1], x[2], x[3])
+        gs = v3(g[1], g[2], g[3])
+        bx = wp.dot(b, xs)
+        k = c * bx - gm * x[0]
+        dk = dc * bx + c * xs - dg * x[0]
+        return g[0] * (dg * (x[0] - bx) - gm * xs) + wp.dot(gs, b) * dk + k * gs
+
+    @wp.func
+    def velocity_terms(b: v3) -> v8:
+        """Gamma, c = Gamma^2 / (1 + Gamma), dGamma/db = Gamma^3 b and dc/db of one velocity, packed
+        (0: Gamma, 1: c, 2-4: dGamma/db, 5-7: dc/db); NaN for an invalid velocity."""
+        gm = _fl.lorentz_factor(b)
+        c = gm * gm / (one + gm)
+        dg = gm * gm * gm * b
+        dc = gm * (T(2.0) + gm) / ((one + gm) * (one + gm)) * dg
+        return v8(gm, c, dg[0], dg[1], dg[2], dc[0], dc[1], dc[2])
+
+    @wp.func
+    def add_row4(a: a2, ia: idx, i: int, v: v4, accumulate: int):
+        # several results read row i (a broadcast): they add atomically; else one writer (store, or add into a
+        # gradient that already holds values)
+        if ia.shape[0] > 0:
+            for c in range(4):
+                wp.atomic_add(a, i, c, v[c])
+        elif accumulate != 0:
+            store4(a, i, load4(a, i) + v)
+        else:
+            store4(a, i, v)
+
+    @wp.func
+    def add_row3(a: a2, ia: idx, i: int, v: v3, accumulate: int):
+        if ia.shape[0] > 0:
+            for c in range(3):
+                wp.atomic_add(a, i, c, v[c])
+        elif accumulate != 0:
+            for c in range(3):
+                a[i, c] = a[i, c] + v[c]
+        else:
+            for c in range(3):
+                a[i, c] = v[c]
+
+    @wp.kernel(enable_backward=False, name=f"_boost_bwd_{sfx}")
+    def _boost_bwd(x: a2, ix: idx, beta: a2, ibeta: idx, sign: T, g: a2, gx: a2, gbeta: a2, accumulate: int):
+        # the boost's backward pass, by hand: fewer operations than Warp's generated adjoint (which replays the
+        # forward pass and adds every partial atomically); gx or gbeta of 0 rows: that gradient is not wanted
+        t = wp.tid()
+        i = at(ix, t)
+        j = at(ibeta, t)
+        b = sign * load3(beta, j)
+        gt = load4(g, t)
+        v = velocity_terms(b)  # Gamma once for both gradients
+        if gx.shape[0] > 0:
+            add_row4(gx, ix, i, _fl.boost_vec_pre(gt, b, v[0], v[1]) if _fl.valid_beta(b) else v4(nan, nan, nan, nan), accumulate)
+        if gbeta.shape[0] > 0:
+            ab = boost_vjp_beta(load4(x, i), b, gt, v[0], v[1], v3(v[2], v[3], v[4]), v3(v[5], v[6], v[7]))
+            add_row3(gbeta, ibeta, j, sign * ab, accumulate)
+
+    @wp.kernel(enable_backward=False, name=f"_boost_bwd_shared_{sfx}")
+    def _boost_bwd_shared(x: a2, beta: a2, sign: T, g: a2, gx: a2, gbeta: a1, accumulate: int, nblocks: int):
+        # one velocity for every vector (CUDA, a tiled launch): each thread strides over the vectors and sums its
+        # share of the velocity's gradient in registers, the block adds its threads' sums (a tile reduction) and one
+        # thread adds the block's into gbeta: nblocks atomics instead of one per vector on one address
+        blk, lane = wp.tid()
+        b = sign * load3(beta, 0)
+        v = velocity_terms(b)  # the velocity's terms once per thread, not per vector
+        gm = v[0]
+        c = v[1]
+        dg = v3(v[2], v[3], v[4])
+        dc = v3(v[5], v[6], v[7])
+        ok = _fl.valid_beta(b)
+        acc = v3()
+        n = g.shape[0]
+        i = blk * wp.block_dim() + lane
+        while i < n:
+            gt = load4(g, i)
+            if gx.shape[0] > 0:
+                ax = v4(nan, nan, nan, nan)
+                if ok:
+                    ax = _fl.boost_vec_pre(gt, b, gm, c)
+                if accumulate != 0:
+                    ax = ax + load4(gx, i)
+                store4(gx, i, ax)
+            acc = acc + boost_vjp_beta(load4(x, i), b, gt, gm, c, dg, dc)
+            i += nblocks * wp.block_dim()
+        s0 = wp.tile_sum(wp.tile(acc[0]))
+        s1 = wp.tile_sum(wp.tile(acc[1]))
+        s2 = wp.tile_sum(wp.tile(acc[2]))
+        if lane == 0 and gbeta.shape[0] > 0:
+            wp.atomic_add(gbeta, 0, sign * wp.tile_extract(s0, 0))
+            wp.atomic_add(gbeta, 1, sign * wp.tile_extract(s1, 0))
+            wp.atomic_add(gbeta, 2, sign * wp.tile_extract(s2, 0))
 
     @wp.kernel(name=f"_boost_ad_{sfx}")
     def _boost(x: a2, ix: idx, beta: a2, ibeta: idx, sign: T, out: a2):
@@ -138,9 +237,9 @@ def _build(T):
                 out[t, r, c] = kr[r, c]
             out[t, r, 3] = kt[r]
 
-    return SimpleNamespace(boost=_boost, boost_matrix=_boost_matrix, axis_boost_matrix=_axis_boost_matrix,
-                           rotation4d=_rotation4d, rotate4d=_rotate4d,
-                           transform=_transform, projection=_projection)
+    return SimpleNamespace(boost=_boost, boost_bwd=_boost_bwd, boost_bwd_shared=_boost_bwd_shared,
+                           boost_matrix=_boost_matrix, axis_boost_matrix=_axis_boost_matrix, rotation4d=_rotation4d,
+                           rotate4d=_rotate4d, transform=_transform, projection=_projection)
 
 
 #: differentiable kernels by Warp scalar type, declared at import

@@ -102,6 +102,37 @@ def _check_beta(beta_host: np.ndarray, sign: float) -> None:
                          f"first at index {tuple(int(i) for i in idx)}: {np.array2string(b[first], precision=6)}")
 
 
+SHARED_BLOCK = 256  # threads per block of the one-velocity boost backward (kernels.autodiff._boost_bwd_shared)
+
+
+def _active_tape():
+    """The ``wp.Tape`` recording now, or None (Warp keeps it in its runtime; None where that is not found)."""
+    try:
+        from warp._src.context import runtime
+    except ImportError:  # another Warp layout: the generated adjoint is used instead
+        return None
+    return getattr(runtime, "tape", None)
+
+
+def boost_backward(T, dev, x, ix, beta, ibeta, sign: float, g, gx, gbeta, accumulate: int, stream=None) -> None:
+    """The boost's backward pass: ``gx`` (``(n_x, 4)``) and ``gbeta`` (``(n_beta, 3)``) from the result's gradient
+    ``g`` (``(n, 4)``); a gradient of 0 rows is not computed. ``accumulate``: add into the gradients (else they are
+    written; a broadcast argument's gradient must then start at zero). One velocity for many vectors takes the
+    block-reduction kernel (on the CPU one loop)."""
+    k = _k.KERNELS[T]
+    n = g.shape[0]
+    if beta.shape[0] == 1 and ix.shape[0] == 0 and n > 1:
+        # on the CPU one block of one thread: a single loop with the velocity's terms formed once
+        block = SHARED_BLOCK if dev.is_cuda else 1
+        nblocks = max(1, min((n + block - 1) // block, 4 * dev.sm_count)) if dev.is_cuda else 1
+        gb1 = gbeta.reshape((3,)) if gbeta.shape[0] else wp.empty(0, dtype=T, device=dev)
+        wp.launch_tiled(k.boost_bwd_shared, dim=[nblocks], inputs=[x, beta, T(sign), g, gx, gb1, accumulate, nblocks],
+                        block_dim=block, device=dev, stream=stream)
+        return
+    wp.launch(k.boost_bwd, dim=n, inputs=[x, ix, beta, ibeta, T(sign), g, gx, gbeta, accumulate], device=dev,
+              stream=stream)
+
+
 def apply(op: str, how: str, values: dict, scalars: tuple = (), *, check_beta: bool = False, out=None,
           return_valid: bool = False, device=None):
     """Run ``op`` on the gradient path ``how`` (:func:`mode`); ``values`` by argument name (None: absent, for
@@ -170,7 +201,20 @@ def _warp_apply(op, spec, values, scalars, check_beta, device):
         inputs += [views[name], _index(batches[name] if batches[name] is not None else tuple(out_batch),
                                        tuple(out_batch), dev)]
     inputs += _typed(scalars, T)
-    wp.launch(getattr(_k.KERNELS[T], op), dim=n, inputs=inputs, outputs=[flat], device=dev)
+    tape = _active_tape() if op == "boost" else None
+    wp.launch(getattr(_k.KERNELS[T], op), dim=n, inputs=inputs, outputs=[flat], device=dev,
+              record_tape=tape is None)
+    if tape is not None:
+        # the boost's own backward pass instead of Warp's generated adjoint (fewer operations, and one velocity's
+        # gradient reduced per block rather than added atomically by every vector)
+        xv, ixv, bv, ibv = inputs[0], inputs[1], inputs[2], inputs[3]
+
+        def backward():
+            gx = xv.grad if xv.grad is not None else wp.empty((0, 4), dtype=T, device=dev)
+            gb = bv.grad if bv.grad is not None else wp.empty((0, 3), dtype=T, device=dev)
+            boost_backward(T, dev, xv, ixv, bv, ibv, float(scalars[0]), flat.grad, gx, gb, 1)
+
+        tape.record_func(backward, arrays=[a for a in (xv, bv) if a.grad is not None])
     if wp.types.type_is_vector(first.dtype) and len(spec.out) == 1:
         # a vector-typed first argument gets a vector-typed result, as on the forward path
         vt = first.dtype if tuple(first.dtype._shape_) == spec.out else wp.types.vector(spec.out[0], T)
@@ -218,14 +262,38 @@ def _function():
             op, T, dev, n, scalars, present, idx, shapes = ctx.meta
             *tensors, res = ctx.saved_tensors
             spec = OPS[op]
+            need = ctx.needs_input_grad[3:]
+            if op == "boost":
+                return (None, None, None, *_torch_boost_backward(T, dev, tensors, idx, scalars[0], grad, need))
             grads = [torch.zeros_like(t) if p else None for t, p in zip(tensors, present, strict=True)]
             _launch(spec, T, dev, n, op, tensors, present, idx, scalars, res, grads, grad.contiguous())
-            need = ctx.needs_input_grad[3:]
             return (None, None, None, *(g if (g is not None and w) else None
                                         for g, w in zip(grads, need, strict=True)))
 
     _FUNCTION = RelvisFunction
     return _FUNCTION
+
+
+def _torch_boost_backward(T, dev, tensors, idx, sign, grad, need):
+    """The boost's backward pass for torch: ``(grad x, grad beta)`` (None where not needed), written by
+    :func:`boost_backward` into fresh tensors (zeroed only where results add into them)."""
+    import torch
+
+    x, beta = tensors
+    ix, ib = idx
+    shared = beta.numel() == 3 and ix.shape[0] == 0
+    gx = gb = None
+    if need[0]:
+        gx = torch.zeros_like(x) if ix.shape[0] else torch.empty_like(x)
+    if need[1]:
+        gb = torch.zeros_like(beta) if (ib.shape[0] or shared) else torch.empty_like(beta)
+    empty4 = wp.empty((0, 4), dtype=T, device=dev)
+    empty3 = wp.empty((0, 3), dtype=T, device=dev)
+    stream = wp.stream_from_torch(x.device) if dev.is_cuda else None
+    boost_backward(T, dev, _flat(x, (4,), T), ix, _flat(beta, (3,), T), ib, float(sign),
+                   _flat(grad.contiguous(), (4,), T), _flat(gx, (4,), T) if gx is not None else empty4,
+                   _flat(gb, (3,), T) if gb is not None else empty3, 0, stream)
+    return gx, gb
 
 
 def _flat(t, inner, T):

@@ -51,10 +51,11 @@ def inputs(rng, case, batch=BATCH, beta_norm=None):
     return out
 
 
-def forward(case, values):
-    """The forward (non-differentiable) path on host float64 arrays."""
+def forward(case, values, device="cpu"):
+    """The forward (non-differentiable) path on host arrays, computed on ``device`` (a compiler may contract a
+    multiply-add differently on another device, so bit-for-bit comparisons stay on one)."""
     fn, _, _ = CASES[case]
-    return np.asarray(fn(values, device="cpu"))
+    return np.asarray(fn(values, device=device))
 
 
 def loss_grads_fd(case, values, w, h=1e-6, h_beta=None):
@@ -94,14 +95,13 @@ def test_tape_gradients_match_finite_differences(case, rng, device):
     w = rng.normal(size=y.shape)
     fd = loss_grads_fd(case, values, w)
     got_y, got = tape_grads(case, values, w, np.float64, device)
-    np.testing.assert_array_equal(got_y, y)  # the gradient path's values are the forward path's
+    np.testing.assert_array_equal(got_y, forward(case, values, device))  # the gradient path's values: the forward's
     for name in values:
         scale = max(1.0, float(np.abs(fd[name]).max()))
         np.testing.assert_allclose(got[name], fd[name], rtol=0, atol=1e-6 * scale, err_msg=name)
     # float32: the same gradients within float32's precision
     y32, got32 = tape_grads(case, values, w, np.float32, device)
-    np.testing.assert_array_equal(y32, np.asarray(CASES[case][0]({k: v.astype(np.float32) for k, v in
-                                                                  values.items()}, device="cpu")))
+    np.testing.assert_array_equal(y32, forward(case, {k: v.astype(np.float32) for k, v in values.items()}, device))
     for name in values:
         scale = max(1.0, float(np.abs(fd[name]).max()))
         np.testing.assert_allclose(got32[name], fd[name], rtol=0, atol=2e-4 * scale, err_msg=name)
@@ -230,7 +230,7 @@ def test_torch_autograd(case, rng, device):
     t = {k: torch.tensor(v, dtype=torch.float64, device=tdev, requires_grad=True) for k, v in values.items()}
     y = fn(t)
     assert isinstance(y, torch.Tensor) and y.requires_grad and y.device == tdev
-    np.testing.assert_array_equal(y.detach().cpu().numpy(), forward(case, values))
+    np.testing.assert_array_equal(y.detach().cpu().numpy(), forward(case, values, device))
     w = torch.tensor(rng.normal(size=tuple(y.shape)), dtype=torch.float64, device=tdev)
     (y * w).sum().backward()
     r = {k: torch.tensor(v, dtype=torch.float64, device=tdev, requires_grad=True) for k, v in values.items()}
@@ -258,3 +258,26 @@ def test_torch_mixed_and_forward_only(rng):
         assert not rv.boost(x, np.zeros(3)).requires_grad  # no graph recorded: the forward path
     with pytest.raises(NotDifferentiableError, match="forward-only"):
         rv.lorentz_factor(torch.tensor([0.1, 0.2, 0.3], requires_grad=True))
+
+
+@pytest.mark.parametrize("nblocks", [1, 3])
+def test_one_velocity_backward_kernel(nblocks, rng, device):
+    """The block-reduction backward pass for one velocity (what CUDA runs) equals the per-vector one."""
+    from relvis_warp import _autodiff as A
+    from relvis_warp.kernels import autodiff as K
+
+    n, T = 1000, wp.float64
+    x, g = rng.normal(size=(n, 4)), rng.normal(size=(n, 4))
+    xv, gv = wp.array(x, dtype=T, device=device), wp.array(g, dtype=T, device=device)
+    bv = wp.array(np.array([[0.3, -0.2, 0.5]]), dtype=T, device=device)
+    gx1, gb1 = wp.full((n, 4), 5.0, dtype=T, device=device), wp.full((1, 3), 5.0, dtype=T, device=device)
+    gx2, gb2 = wp.full((n, 4), 5.0, dtype=T, device=device), wp.full((1, 3), 5.0, dtype=T, device=device)
+    ib = wp.array(np.zeros(n, np.int32), dtype=wp.int32, device=device)
+    none = wp.empty(0, dtype=wp.int32, device=device)
+    wp.launch(K.KERNELS[T].boost_bwd, dim=n, inputs=[xv, none, bv, ib, T(-1.0), gv, gx1, gb1, 1], device=device)
+    block = A.SHARED_BLOCK if wp.get_device(device).is_cuda else 1
+    wp.launch_tiled(K.KERNELS[T].boost_bwd_shared, dim=[nblocks], block_dim=block, device=device,
+                    inputs=[xv, bv, T(-1.0), gv, gx2, gb2.reshape((3,)), 1, nblocks])
+    np.testing.assert_array_equal(gx2.numpy(), gx1.numpy())
+    np.testing.assert_allclose(gb2.numpy(), gb1.numpy(), rtol=1e-12)
+    assert np.all(gb1.numpy() != 5.0)
