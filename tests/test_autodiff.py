@@ -263,8 +263,9 @@ def test_torch_mixed_and_forward_only(rng):
 @pytest.mark.parametrize("nblocks", [1, 3])
 def test_one_velocity_backward_kernel(nblocks, rng, device):
     """The block-reduction backward pass for one velocity (what CUDA runs) equals the per-vector one."""
-    from relvis_warp import _autodiff as A
     from relvis_warp.kernels import autodiff as K
+
+    from relvis_warp import _autodiff as A
 
     n, T = 1000, wp.float64
     x, g = rng.normal(size=(n, 4)), rng.normal(size=(n, 4))
