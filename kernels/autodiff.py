@@ -135,7 +135,10 @@ def _build(T):
         gt = load4(g, t)
         v = velocity_terms(b)  # Gamma once for both gradients
         if gx.shape[0] > 0:
-            add_row4(gx, ix, i, _fl.boost_vec_pre(gt, b, v[0], v[1]) if _fl.valid_beta(b) else v4(nan, nan, nan, nan), accumulate)
+            ax = v4(nan, nan, nan, nan)
+            if _fl.valid_beta(b):
+                ax = _fl.boost_vec_pre(gt, b, v[0], v[1])
+            add_row4(gx, ix, i, ax, accumulate)
         if gbeta.shape[0] > 0:
             ab = boost_vjp_beta(load4(x, i), b, gt, v[0], v[1], v3(v[2], v[3], v[4]), v3(v[5], v[6], v[7]))
             add_row3(gbeta, ibeta, j, sign * ab, accumulate)
