@@ -16,11 +16,17 @@ Results follow the package rule (``relvis_warp._arrays``): the kind (NumPy, ``wp
 dtype of the first array argument, on its device; ``out=`` takes a buffer to write into instead.
 
 Argument errors, common to every function (the Raises sections refer to them): ``ValueError`` for a wrong trailing
-shape, batch shapes that do not broadcast, arguments on different devices (or not on ``device``), an unknown
-device, or an ``out`` of the wrong shape or not writable in place; ``TypeError`` for values that are not float32 or
-float64 numbers (integer host arrays are converted when exact), a device array of another float dtype than the
-first array's, or an ``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a
-``TypeError``) for a torch tensor that requires grad while autograd records.
+shape, batch shapes that do not broadcast, arguments on different devices (or not on ``device``), an unknown device, or
+an ``out`` of the wrong shape or not writable in place; ``TypeError`` for values that are not float32 or float64 numbers
+(integer host arrays are converted when exact), a device array of another float dtype than the first array's, or an
+``out`` of another dtype; :class:`~relvis_warp.errors.NotDifferentiableError` (a ``TypeError``) for a torch tensor that
+requires grad while autograd records, from every function but the differentiable ones.
+
+**Gradients.** :func:`boost_matrix`, :func:`boost`, :func:`transform` are differentiable with respect to their float
+arguments: give ``wp.array`` arguments with ``requires_grad`` under a ``wp.Tape`` (``tape.backward`` fills their
+``.grad``), or torch tensors with ``requires_grad`` (``torch.autograd``; Warp's adjoint kernels run on the tensors'
+device and stream). The result is then a new array or tensor (no ``out=``, no ``return_valid``); batch shapes broadcast,
+and a broadcast argument's gradient sums over the results that used it. The values equal the forward path's.
 """
 
 from __future__ import annotations
