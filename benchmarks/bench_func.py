@@ -8,6 +8,8 @@ Contenders, on the same contiguous four-vectors and one velocity:
 * ``user``: a user kernel, one thread per vector, ``out[i] = rf.boost(x[i], beta)``;
 * ``user loop``: a user kernel, one thread per row of ``chunk`` vectors, looping ``rf.boost`` over its row;
 * ``user matrix loop``: the same, forming ``rf.boost_matrix`` once per thread and applying it (``m @ x[i]``);
+* ``user range``: a user kernel, one thread per block of ``RANGE`` vectors calling ``rf.boost_range`` (the batch's
+  CPU loop as a device function);
 * ``grad forward`` / ``grad backward``: the differentiable kernel that ``rv.boost`` runs when an argument requires
   grad, and its backward pass (``relvis_warp._autodiff.boost_backward``: the four-vectors' and the velocity's
   gradients, the velocity's summed per block on CUDA), as the torch path runs it (fresh gradients);
@@ -36,7 +38,8 @@ from relvis_warp._autodiff import boost_backward
 from relvis_warp.bench.harness import device_time, round_robin
 from relvis_warp.parallel import set_cpu_threads
 
-CHUNK = 64  # vectors per thread of the "user loop" kernel
+CHUNK = 64  # vectors per thread of the "user loop" kernels
+RANGE = 4096  # vectors per thread of the "user range" kernel
 
 
 @wp.kernel(enable_backward=False)
@@ -61,6 +64,13 @@ def user_matrix_loop(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f)
     m = rf.boost_matrix(beta[0])  # one velocity: the matrix once per thread, as the batch row kernels do
     for i in range(t * chunk, wp.min(t * chunk + chunk, x.shape[0])):
         out[i] = m @ x[i]
+
+
+@wp.kernel(enable_backward=False)
+def user_range(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), chunk: int,
+               out: wp.array(dtype=wp.vec4f)):
+    t = wp.tid()
+    rf.boost_range(x, out, t * chunk, chunk, beta[0])  # a block of contiguous vectors: the batch's CPU loop
 
 
 def contenders(device, n: int, seed: int = 0) -> dict:
@@ -93,11 +103,13 @@ def contenders(device, n: int, seed: int = 0) -> dict:
         boost_backward(T, device, xs, none, bs, ib, 1.0, gy, gx, gb, 0)
 
     rows = (n + CHUNK - 1) // CHUNK
+    range_rows = (n + RANGE - 1) // RANGE
     fns = {
         "batch": lambda: rv.boost(wx, wb, out=out, check=False),
         "user": lambda: wp.launch(user_boost, dim=n, inputs=[wx, wb, out], device=device),
         "user loop": lambda: wp.launch(user_boost_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
         "user matrix loop": lambda: wp.launch(user_matrix_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
+        "user range": lambda: wp.launch(user_range, dim=range_rows, inputs=[wx, wb, RANGE, out], device=device),
         "grad forward": lambda: wp.launch(k, dim=n, inputs=args, outputs=[ys], device=device),
         "grad backward": backward_shared,
         "grad fwd each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], device=device),
@@ -109,7 +121,7 @@ def contenders(device, n: int, seed: int = 0) -> dict:
     for name, fn in fns.items():  # compile, load, and check each once before any timing
         fn()
         wp.synchronize_device(device)
-        if name in ("batch", "user", "user loop", "user matrix loop"):
+        if name.startswith(("batch", "user")):
             np.testing.assert_allclose(out.numpy(), ref, rtol=1e-5, atol=1e-5, err_msg=name)
     np.testing.assert_allclose(ys.numpy(), ref, rtol=1e-5, atol=1e-5)
     return fns
@@ -156,8 +168,8 @@ def main(argv=None) -> int:
 # -- pytest-benchmark ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["batch", "user", "user loop", "user matrix loop", "grad forward", "grad backward",
-                                  "grad fwd each", "grad bwd each", "generated adj each"])
+@pytest.mark.parametrize("name", ["batch", "user", "user loop", "user matrix loop", "user range", "grad forward",
+                                  "grad backward", "grad fwd each", "grad bwd each", "generated adj each"])
 def test_func_boost(benchmark, bench_device, name):
     n = 1 << 20
     fn = contenders(bench_device, n)[name]

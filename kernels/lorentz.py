@@ -216,6 +216,40 @@ def _build(T):
 
     affine_flat = make_transform_flat(True)
     linear_flat = make_transform_flat(False)
+
+    @wp.func_native("return (wp::uint64)a.data;")
+    def data_addr(a: wp.array(dtype=v4)) -> wp.uint64:
+        """Address of element 0 of a 1-D array of four-vectors."""
+        ...
+
+    @wp.func
+    def boost_range(x: wp.array(dtype=v4), out: wp.array(dtype=v4), start: int, count: int, beta: v3):
+        """Boost ``count`` contiguous four-vectors from index ``start`` by one velocity: ``out[i] = boost(x[i],
+        beta)`` for ``start <= i < start + count`` (clipped to the arrays), the batch API's CPU inner loop.
+
+        The matrix is formed once and the vectors stream through raw pointers in a loop the CPU compiler
+        vectorises: on the CPU, where a Warp launch runs its threads one after another, a user kernel with one thread
+        per block of vectors calling this runs as fast as ``relvis_warp.boost``; on CUDA call :func:`boost` once per
+        thread instead (a loop in one thread is not coalesced). The values equal the batch API's on the CPU bit for
+        bit (the same matrix product).
+
+        Args:
+            x: contiguous four-vectors ``[zeta, x, y, z]``, a 1-D array of vec4 (float32 or float64, metres).
+            out: contiguous 1-D array of x's dtype; may be ``x`` (each vector is read before it is written).
+            start: the first index.
+            count: how many vectors.
+            beta: the velocity v/c, a vec3 of x's dtype.
+
+        Returns:
+            Nothing: ``out`` holds the result.
+
+        Raises:
+            Nothing: an invalid velocity gives NaN four-vectors; the arrays must be contiguous (not checked).
+        """
+        n = wp.min(count, wp.min(x.shape[0], out.shape[0]) - start)
+        if start >= 0 and n > 0:
+            s = wp.uint64(start) * wp.uint64(wp.static(4 * wp.types.type_size_in_bytes(T)))
+            linear_flat(data_addr(x) + s, data_addr(out) + s, wp.int64(n), _f.boost_matrix(beta), zero4)
     zero4 = v4(zero, zero, zero, zero)
 
     @wp.kernel(enable_backward=False, module="unique", name=f"_boost_cpu_{sfx}")
@@ -304,10 +338,16 @@ def _build(T):
         # helpers for other kernel modules: the device functions of func_lorentz (one Function, both dtypes)
         boost_vec=_f.boost, boost_vec_pre=_f.boost_vec_pre, boost_mat=_f.boost_matrix, gamma_of_speed=_f.gamma_of_speed,
         gamma_of_beta=_f.gamma_of_beta, speed=_f.speed, valid_beta_func=_f.valid_beta,
+        boost_range=boost_range,
     )
 
 
 #: kernels by Warp scalar type, declared at import (one overload per float dtype)
 KERNELS = KernelTable(_build, keys=FLOATS)
 
-__all__ = ["STRIDED_BLOCK", "KERNELS"]
+#: the public device function (re-exported by relvis_warp.func): one Function, an overload per float dtype
+boost_range = KERNELS[FLOATS[0]].boost_range
+for _T in FLOATS[1:]:
+    boost_range.add_overload(KERNELS[_T].boost_range)
+
+__all__ = ["STRIDED_BLOCK", "KERNELS", "boost_range"]

@@ -16,7 +16,8 @@ NaN results (:func:`valid_beta` tells which), and beta = 0 gives the identity ex
 
 * ``valid_beta(beta) -> bool``
 * ``lorentz_factor(beta) -> scalar`` (Gamma, Eq. 3), ``rapidity(beta) -> scalar`` (artanh |beta|, Eq. 9-10)
-* ``boost(x, beta) -> vec4``, ``boost_active(x, beta) -> vec4``
+* ``boost(x, beta) -> vec4``, ``boost_active(x, beta) -> vec4``; ``boost_range(x, out, start, count, beta)``: a
+  contiguous block of four-vectors by one velocity, the batch API's CPU loop (for CPU kernels)
 * ``boost_matrix(beta) -> mat44``, ``boost_matrix_active(beta) -> mat44``
 * ``compose(a, b) -> mat44`` (a @ b: b first), ``lorentz_inverse(L) -> mat44`` (eta L^T eta),
   ``boost_velocity(L) -> vec3`` (the velocity of L's boost part)
@@ -72,10 +73,11 @@ from .kernels.func_lorentz import (
     valid_beta,
     wigner_rotation,
 )
+from .kernels.lorentz import boost_range
 
 __all__ = [
     "valid_beta", "lorentz_factor", "rapidity", "boost", "boost_active", "boost_matrix", "boost_matrix_active",
-    "compose", "lorentz_inverse", "boost_velocity", "wigner_rotation",
+    "boost_range", "compose", "lorentz_inverse", "boost_velocity", "wigner_rotation",
     "rotation_xy", "rotation_xz", "rotation_yz", "rotation_zeta_z", "rotation_zeta_y", "rotation_zeta_x",
     "rotation4d", "rotate4d", "temporal_angles", "temporal_factor", "intrinsic_matrix", "project", "eq55_lambda",
     "eq56_value",

@@ -273,3 +273,33 @@ def test_cuda_graph_of_a_user_kernel(rng):
         np.testing.assert_allclose(po.numpy(), want, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(pix.numpy()[:, :2], np.asarray(camera.project_points(M, want[:, 1:])),
                                    rtol=1e-12, atol=1e-9)
+
+
+@wp.kernel
+def k_boost_range(x: wp.array(dtype=Any), beta: wp.array(dtype=Any), chunk: int, out: wp.array(dtype=Any)):
+    t = wp.tid()
+    rf.boost_range(x, out, t * chunk, chunk, beta[0])
+
+
+@pytest.mark.parametrize("chunk", [1, 64, 5000])
+def test_boost_range(device, dtype, rng, chunk):
+    """A block of contiguous four-vectors by one velocity: the batch API's values (bit for bit on the CPU, where both
+    run the same loop), the blocks clipped to the array, NaN for an invalid velocity."""
+    wt = wp.float32 if dtype == np.float32 else wp.float64
+    v4 = wp.types.vector(4, wt)
+    v3 = wp.types.vector(3, wt)
+    n = 1001
+    x = rng.normal(size=(n, 4)).astype(dtype)
+    for b in (np.array([0.3, -0.2, 0.5], dtype), np.zeros(3, dtype), np.array([0.9, 0.5, 0.0], dtype)):
+        out = wp.full(n, v4(-7.0, -7.0, -7.0, -7.0), dtype=v4, device=device)
+        wp.launch(k_boost_range, dim=(n + chunk - 1) // chunk, device=device,
+                  inputs=[wp.array(x, dtype=v4, device=device), wp.array(b[None], dtype=v3, device=device), chunk,
+                          out])
+        got = out.numpy()
+        want = np.asarray(lorentz.boost(x, b, check=False, device=device))
+        if np.dot(b.astype(np.float64), b) >= 1:
+            assert np.isnan(got).all()
+        elif wp.get_device(device).is_cpu:
+            np.testing.assert_array_equal(got, want)
+        else:
+            np.testing.assert_allclose(got, want, rtol=1e-6 if dtype == np.float32 else 1e-14, atol=1e-6)
