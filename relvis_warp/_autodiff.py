@@ -91,14 +91,16 @@ def _batch_of(name: str, shape: tuple[int, ...], inner: tuple[int, ...]) -> tupl
     return tuple(shape[: len(shape) - len(inner)])
 
 
-def _check_beta(beta_host: np.ndarray, sign: float) -> None:
-    """The forward path's ``check=True`` for the gradient path: ValueError naming the first invalid velocity."""
-    b = beta_host.reshape(-1, 3)
+def _check_velocity(name: str, host: np.ndarray) -> None:
+    """The forward path's ``check=True`` for the gradient path: ValueError naming the first invalid velocity
+    (``name`` "beta": ``(..., 3)`` vectors; "speed": ``(...)`` signed speeds)."""
+    b = host.reshape(-1, 3) if name == "beta" else host.reshape(-1, 1)
     bad = ~(np.isfinite(b).all(axis=1) & (np.einsum("ij,ij->i", b, b) < 1.0))
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
-        idx = np.unravel_index(first, beta_host.shape[:-1]) if beta_host.ndim > 1 else ()
-        raise ValueError(f"beta: {int(bad.sum())} of {len(b)} entries are invalid (|beta| >= 1 or not finite); "
+        batch = host.shape[:-1] if name == "beta" else host.shape
+        idx = np.unravel_index(first, batch) if batch else ()
+        raise ValueError(f"{name}: {int(bad.sum())} of {len(b)} entries are invalid (|beta| >= 1 or not finite); "
                          f"first at index {tuple(int(i) for i in idx)}: {np.array2string(b[first], precision=6)}")
 
 
@@ -192,7 +194,8 @@ def _warp_apply(op, spec, values, scalars, check_beta, device):
         views[name], batches[name] = _warp_view(name, v, T, inner, dev)
     out_batch = np.broadcast_shapes(*(b for b in batches.values() if b is not None))
     if check_beta:
-        _check_beta(views["beta"].numpy(), 1.0)
+        name = spec.args[0][0] if op == "axis_boost_matrix" else "beta"
+        _check_velocity(name, views[name].numpy())
     n = math.prod(out_batch)
     res = wp.zeros(tuple(out_batch) + spec.out, dtype=T, device=dev, requires_grad=True)
     flat = res.reshape((n,) + spec.out)
@@ -349,6 +352,7 @@ def _torch_apply(op, spec, values, scalars, check_beta, device):
         tensors.append(t.contiguous())  # differentiable: the gradient comes back in t's layout
         present.append(True)
     if check_beta:
-        b = tensors[[n for n, _ in spec.args].index("beta")]
-        _check_beta(b.detach().cpu().numpy(), 1.0)
+        name = "speed" if op == "axis_boost_matrix" else "beta"
+        b = tensors[[n for n, _ in spec.args].index(name)]
+        _check_velocity(name, b.detach().cpu().numpy())
     return _function().apply(op, tuple(scalars), tuple(present), *tensors)

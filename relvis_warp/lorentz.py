@@ -184,8 +184,8 @@ def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, r
                                    return_valid=return_valid, device=device)
         if axis not in _AXES:
             raise ValueError(f"axis: expected None, 'x', 'y', 'z', 0, 1 or 2, got {axis!r}")
-        return _autodiff.apply("axis_boost_matrix", how, {"speed": beta}, (_AXES[axis], sign), out=out,
-                               return_valid=return_valid, device=device)
+        return _autodiff.apply("axis_boost_matrix", how, {"speed": beta}, (_AXES[axis], sign), check_beta=check,
+                               out=out, return_valid=return_valid, device=device)
     if axis is None:
         call = Call(device, {"beta": (beta, (3,))})
         _checked(call, "beta", check)
