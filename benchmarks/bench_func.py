@@ -10,11 +10,11 @@ Contenders, on the same contiguous four-vectors and one velocity:
 * ``user matrix loop``: the same, forming ``rf.boost_matrix`` once per thread and applying it (``m @ x[i]``);
 * ``user range``: a user kernel, one thread per block of ``RANGE`` vectors calling ``rf.boost_range`` (the batch's
   CPU loop as a device function);
-* ``grad forward`` / ``grad backward``: the differentiable kernel that ``rv.boost`` runs when an argument requires
-  grad, and its backward pass (``relvis_warp._autodiff.boost_backward``: the four-vectors' and the velocity's
-  gradients, the velocity's summed per block on CUDA), as the torch path runs it (fresh gradients);
-  ``grad fwd each`` / ``grad bwd each`` the same with one velocity per vector, and ``generated adj each`` Warp's
-  generated adjoint of the forward kernel (``adjoint=True``), which the hand-written pass replaces.
+* ``tape forward`` / ``tape backward``: ``rv.boost`` on arrays that require grad under a fresh ``wp.Tape`` (the
+  result allocated, its gradient zeroed), and ``tape.backward()`` of a recorded call (the boost's backward pass,
+  adding into the gradients; the velocity's summed per block on CUDA); ``torch forward`` / ``torch backward`` the
+  same through ``torch.autograd`` (``y.backward(g, retain_graph=True)``; torch then adds into ``.grad``) where torch
+  is installed; `` each``: one velocity per vector.
 
 Run: ``python benchmarks/bench_func.py [--device cuda:0] [--n 4194304] [--rounds 15]``: the contenders' samples
 are taken round-robin (each once per round), the median per contender; every sample ends with a device sync, and
@@ -30,12 +30,10 @@ import sys
 import numpy as np
 import pytest
 import warp as wp
-from relvis_warp.kernels import autodiff as _ad
 
 import relvis_warp as rv
 from relvis_warp import func as rf
-from relvis_warp._autodiff import boost_backward
-from relvis_warp.bench.harness import device_time, round_robin
+from relvis_warp.bench.harness import device_time, round_robin, torch_time, wall_time
 from relvis_warp.parallel import set_cpu_threads
 
 CHUNK = 64  # vectors per thread of the "user loop" kernels
@@ -74,7 +72,8 @@ def user_range(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), chun
 
 
 def contenders(device, n: int, seed: int = 0) -> dict:
-    """``{name: fn}``, each ``fn()`` one call of that contender on ``n`` float32 four-vectors on ``device``."""
+    """``{name: (fn, timer)}``: ``fn()`` one call of that contender on ``n`` float32 four-vectors on ``device``;
+    ``timer`` ``"warp"`` (Warp's stream) or ``"torch"`` (torch's current stream)."""
     device = wp.get_device(device)
     rng = np.random.default_rng(seed)
     x = rng.normal(size=(n, 4)).astype(np.float32)
@@ -82,26 +81,6 @@ def contenders(device, n: int, seed: int = 0) -> dict:
     wx = wp.array(x, dtype=wp.vec4f, device=device)
     wb = wp.array(beta[None], dtype=wp.vec3f, device=device)
     out = wp.empty_like(wx)
-    # the gradient path's kernels on scalar (n, 4) views, as relvis_warp._autodiff launches them
-    T = wp.float32
-    k = _ad.KERNELS[T].boost
-    xs = wp.array(x, dtype=T, device=device)
-    bs = wp.array(beta[None], dtype=T, device=device)
-    ys = wp.empty((n, 4), dtype=T, device=device)
-    ib = wp.array(np.zeros(n, np.int32), dtype=wp.int32, device=device)  # every vector reads the one velocity
-    none = wp.empty(0, dtype=wp.int32, device=device)
-    gx, gb, gy = wp.zeros_like(xs), wp.zeros_like(bs), wp.ones_like(ys)
-    args = [xs, none, bs, ib, T(1.0)]
-    # the same with one velocity per vector
-    be = wp.array(np.broadcast_to(beta, (n, 3)).copy(), dtype=T, device=device)
-    gbe = wp.zeros_like(be)
-    args_e = [xs, none, be, none, T(1.0)]
-    adj_e = [gx, None, gbe, None, T(0.0)]
-
-    def backward_shared():
-        gb.zero_()  # what the torch path allocates (3 numbers) for the block sums to add into
-        boost_backward(T, device, xs, none, bs, ib, 1.0, gy, gx, gb, 0)
-
     rows = (n + CHUNK - 1) // CHUNK
     range_rows = (n + RANGE - 1) // RANGE
     fns = {
@@ -110,32 +89,70 @@ def contenders(device, n: int, seed: int = 0) -> dict:
         "user loop": lambda: wp.launch(user_boost_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
         "user matrix loop": lambda: wp.launch(user_matrix_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
         "user range": lambda: wp.launch(user_range, dim=range_rows, inputs=[wx, wb, RANGE, out], device=device),
-        "grad forward": lambda: wp.launch(k, dim=n, inputs=args, outputs=[ys], device=device),
-        "grad backward": backward_shared,
-        "grad fwd each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], device=device),
-        "grad bwd each": lambda: boost_backward(T, device, xs, none, be, none, 1.0, gy, gx, gbe, 0),
-        "generated adj each": lambda: wp.launch(k, dim=n, inputs=args_e, outputs=[ys], adj_inputs=adj_e,
-                                                adj_outputs=[gy], adjoint=True, device=device),
     }
     ref = np.asarray(rv.boost(x, beta, device="cpu"))
     for name, fn in fns.items():  # compile, load, and check each once before any timing
         fn()
         wp.synchronize_device(device)
-        if name.startswith(("batch", "user")):
-            np.testing.assert_allclose(out.numpy(), ref, rtol=1e-5, atol=1e-5, err_msg=name)
-    np.testing.assert_allclose(ys.numpy(), ref, rtol=1e-5, atol=1e-5)
-    return fns
+        np.testing.assert_allclose(out.numpy(), ref, rtol=1e-5, atol=1e-5, err_msg=name)
+    timed = {name: (fn, "warp") for name, fn in fns.items()}
+    # the gradient path through the public API: wp.Tape (one velocity, then one per vector)
+    for tag, b in (("", beta[None]), (" each", np.broadcast_to(beta, (n, 3)).copy())):
+        xg = wp.array(x, dtype=wp.float32, device=device, requires_grad=True)
+        bg = wp.array(b, dtype=wp.float32, device=device, requires_grad=True)
+
+        def forward(xg=xg, bg=bg):
+            with wp.Tape():  # a fresh tape: the forward as a training step records it
+                return rv.boost(xg, bg, check=False)
+
+        tape = wp.Tape()
+        with tape:
+            y = rv.boost(xg, bg, check=False)
+        y.grad.fill_(1.0)
+        forward()
+        tape.backward()  # compile and load outside the timing; later calls add into the same gradients
+        wp.synchronize_device(device)
+        np.testing.assert_allclose(y.numpy(), ref, rtol=1e-5, atol=1e-5)
+        timed[f"tape forward{tag}"] = (forward, "warp")
+        timed[f"tape backward{tag}"] = (tape.backward, "warp")
+    try:
+        import torch
+    except ImportError:
+        return timed
+    if device.is_cuda and not torch.cuda.is_available():
+        return timed
+    tdev = torch.device(str(device))
+    for tag, b in (("", beta), (" each", np.broadcast_to(beta, (n, 3)).copy())):
+        xt = torch.tensor(x, device=tdev, requires_grad=True)
+        bt = torch.tensor(b, device=tdev, requires_grad=True)
+        gy = torch.ones((n, 4), device=tdev)
+        yt = rv.boost(xt, bt, check=False)
+        yt.backward(gy, retain_graph=True)
+        timed[f"torch forward{tag}"] = (lambda xt=xt, bt=bt: rv.boost(xt, bt, check=False), "torch")
+        timed[f"torch backward{tag}"] = (lambda yt=yt, gy=gy: yt.backward(gy, retain_graph=True), "torch")
+    return timed
 
 
 def measure(device, n: int, rounds: int, reps: int) -> dict:
     """Median seconds per call of each contender (round-robin), plus the batch at one CPU thread on the CPU."""
-    fns = contenders(device, n)
-    samplers = {name: (lambda f=fn: device_time(device, f, reps)) for name, fn in fns.items()}
-    if wp.get_device(device).is_cpu:
-        def one_thread(f=fns["batch"]):
+    dev = wp.get_device(device)
+    timed = contenders(dev, n)
+
+    def sampler(fn, timer):
+        if timer == "torch" and dev.is_cuda:
+            import torch
+
+            return lambda: torch_time(torch, fn, reps)
+        if timer == "torch":
+            return lambda: wall_time(fn, reps)
+        return lambda: device_time(dev, fn, reps)
+
+    samplers = {name: sampler(fn, timer) for name, (fn, timer) in timed.items()}
+    if dev.is_cpu:
+        def one_thread(f=timed["batch"][0]):
             set_cpu_threads(1)
             try:
-                return device_time(device, f, reps)
+                return device_time(dev, f, reps)
             finally:
                 set_cpu_threads(None)
 
@@ -159,20 +176,23 @@ def main(argv=None) -> int:
     print(f"{'contender':<18} {'ms':>9} {'GB/s':>8} {'vs batch':>9}")
     for k, t in med.items():
         print(f"{k:<18} {t * 1e3:9.3f} {gbytes / t:8.1f} {med['batch'] / t:9.2f}")
-    print(f"backward / forward (grad kernel): one velocity {med['grad backward'] / med['grad forward']:.2f}, one per "
-          f"vector {med['grad bwd each'] / med['grad fwd each']:.2f}; backward / batch forward: "
-          f"{med['grad backward'] / med['batch']:.2f}")
+    for path in ("tape", "torch"):
+        if f"{path} backward" in med:
+            one = med[f"{path} backward"] / med[f"{path} forward"]
+            each = med[f"{path} backward each"] / med[f"{path} forward each"]
+            print(f"{path}: backward / forward, one velocity {one:.2f}, one per vector {each:.2f}; backward / batch "
+                  f"forward {med[f'{path} backward'] / med['batch']:.2f}")
     return 0
 
 
 # -- pytest-benchmark ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["batch", "user", "user loop", "user matrix loop", "user range", "grad forward",
-                                  "grad backward", "grad fwd each", "grad bwd each", "generated adj each"])
+@pytest.mark.parametrize("name", ["batch", "user", "user loop", "user matrix loop", "user range", "tape forward",
+                                  "tape backward", "tape forward each", "tape backward each"])
 def test_func_boost(benchmark, bench_device, name):
     n = 1 << 20
-    fn = contenders(bench_device, n)[name]
+    fn, _ = contenders(bench_device, n)[name]
     benchmark.group = f"func boost {bench_device} float32 n={n}"
     benchmark.extra_info.update(kernel="boost", impl=name, n=n, dtype="float32", device=bench_device, bytes=32 * n)
     benchmark(lambda: (fn(), wp.synchronize_device(bench_device)))

@@ -5,8 +5,10 @@ The forward kernels of the other modules are forward-only (``enable_backward=Fal
 pointers, grid-stride loops); these are the plain per-element form for the gradient path
 (``relvis_warp._autodiff``), built from the same device functions (``relvis_warp.func``), so their values equal the
 forward kernels'. Arguments are contiguous ``(n, ...)`` views; ``i<name>`` maps a batch element to its element of
-``<name>`` (a broadcast), or is empty for the identity. Warp's adjoint of an array read adds into the gradient
-atomically, so a broadcast argument's gradient sums over the elements that read it.
+``<name>`` (a broadcast), holds the one element every result reads, or is empty for the identity. Warp's adjoint of
+an array read adds into the gradient atomically, so a broadcast argument's gradient sums over the elements that read
+it. The boost's backward pass is written by hand instead (``boost_bwd``, and ``boost_bwd_shared`` for one velocity:
+a block reduction, not an atomic per vector on one address).
 """
 
 from types import SimpleNamespace
@@ -21,9 +23,12 @@ from .registry import KernelTable
 
 @wp.func
 def at(ix: wp.array(dtype=wp.int32), t: int) -> int:
-    """The argument element that batch element ``t`` reads: ``ix[t]``, or ``t`` when ``ix`` is empty."""
+    """The argument element that batch element ``t`` reads: ``ix[t]``, ``t`` when ``ix`` is empty, ``ix[0]`` when it
+    has one entry (one element read by every result: no per-result index to build)."""
     if ix.shape[0] == 0:
         return t
+    if ix.shape[0] == 1:
+        return ix[0]
     return ix[t]
 
 

@@ -80,6 +80,8 @@ def _index(batch: tuple[int, ...], out_batch: tuple[int, ...], device) -> wp.arr
     if batch == out_batch:
         return wp.empty(0, dtype=wp.int32, device=device)
     n = math.prod(batch)
+    if n == 1:  # one element read by every result (kernels.autodiff.at)
+        return wp.zeros(1, dtype=wp.int32, device=device)
     return wp.array(np.broadcast_to(np.arange(n, dtype=np.int32).reshape(batch), out_batch).ravel(),
                     dtype=wp.int32, device=device)
 
@@ -197,7 +199,8 @@ def _warp_apply(op, spec, values, scalars, check_beta, device):
         name = spec.args[0][0] if op == "axis_boost_matrix" else "beta"
         _check_velocity(name, views[name].numpy())
     n = math.prod(out_batch)
-    res = wp.zeros(tuple(out_batch) + spec.out, dtype=T, device=dev, requires_grad=True)
+    # every element is written: no fill of the result (its gradient starts at zero, for the adjoints to add into)
+    res = wp.empty(tuple(out_batch) + spec.out, dtype=T, device=dev, requires_grad=True)
     flat = res.reshape((n,) + spec.out)
     inputs = []
     for name, _ in spec.args:
