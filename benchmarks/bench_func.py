@@ -9,12 +9,13 @@ Contenders, on the same contiguous four-vectors and one velocity:
 * ``user loop``: a user kernel, one thread per row of ``chunk`` vectors, looping ``rf.boost`` over its row;
 * ``user matrix loop``: the same, forming ``rf.boost_matrix`` once per thread and applying it (``m @ x[i]``);
 * ``user range``: a user kernel, one thread per block of ``RANGE`` vectors calling ``rf.boost_range`` (the batch's
-  CPU loop as a device function);
+  CPU loop as a device function); ``user range bands`` (CPU): that launch split into bands on every core with
+  ``relvis_warp.parallel`` (``bands``, ``run``), as the batch splits its own;
 * ``tape forward`` / ``tape backward``: ``rv.boost`` on arrays that require grad under a fresh ``wp.Tape`` (the
   result allocated, its gradient zeroed), and ``tape.backward()`` of a recorded call (the boost's backward pass,
   adding into the gradients; the velocity's summed per block on CUDA); ``torch forward`` / ``torch backward`` the
-  same through ``torch.autograd`` (``y.backward(g, retain_graph=True)``; torch then adds into ``.grad``) where torch
-  is installed; `` each``: one velocity per vector.
+  same through ``torch.autograd`` (``y.backward(g, retain_graph=True)`` after ``.grad = None``, as ``zero_grad()``
+  leaves it) where torch is installed; `` each``: one velocity per vector.
 
 Run: ``python benchmarks/bench_func.py [--device cuda:0] [--n 4194304] [--rounds 15]``: the contenders' samples
 are taken round-robin (each once per round), the median per contender; every sample ends with a device sync, and
@@ -33,6 +34,7 @@ import warp as wp
 
 import relvis_warp as rv
 from relvis_warp import func as rf
+from relvis_warp import parallel
 from relvis_warp.bench.harness import device_time, round_robin, torch_time, wall_time
 from relvis_warp.parallel import set_cpu_threads
 
@@ -65,9 +67,9 @@ def user_matrix_loop(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f)
 
 
 @wp.kernel(enable_backward=False)
-def user_range(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), chunk: int,
+def user_range(x: wp.array(dtype=wp.vec4f), beta: wp.array(dtype=wp.vec3f), chunk: int, first: int,
                out: wp.array(dtype=wp.vec4f)):
-    t = wp.tid()
+    t = first + wp.tid()
     rf.boost_range(x, out, t * chunk, chunk, beta[0])  # a block of contiguous vectors: the batch's CPU loop
 
 
@@ -88,8 +90,14 @@ def contenders(device, n: int, seed: int = 0) -> dict:
         "user": lambda: wp.launch(user_boost, dim=n, inputs=[wx, wb, out], device=device),
         "user loop": lambda: wp.launch(user_boost_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
         "user matrix loop": lambda: wp.launch(user_matrix_loop, dim=rows, inputs=[wx, wb, CHUNK, out], device=device),
-        "user range": lambda: wp.launch(user_range, dim=range_rows, inputs=[wx, wb, RANGE, out], device=device),
+        "user range": lambda: wp.launch(user_range, dim=range_rows, inputs=[wx, wb, RANGE, 0, out], device=device),
     }
+    if device.is_cpu:
+        # the same kernel on every core: its launch split into bands run side by side (relvis_warp.parallel)
+        parallel.ensure_loaded(user_range, device)
+        jobs = [lambda s=s, e=e: wp.launch(user_range, dim=e - s, inputs=[wx, wb, RANGE, s, out], device=device)
+                for s, e in parallel.bands(range_rows)]
+        fns["user range bands"] = lambda: parallel.run(jobs)
     ref = np.asarray(rv.boost(x, beta, device="cpu"))
     for name, fn in fns.items():  # compile, load, and check each once before any timing
         fn()
@@ -129,7 +137,11 @@ def contenders(device, n: int, seed: int = 0) -> dict:
         yt = rv.boost(xt, bt, check=False)
         yt.backward(gy, retain_graph=True)
         timed[f"torch forward{tag}"] = (lambda xt=xt, bt=bt: rv.boost(xt, bt, check=False), "torch")
-        timed[f"torch backward{tag}"] = (lambda yt=yt, gy=gy: yt.backward(gy, retain_graph=True), "torch")
+        def backward(yt=yt, gy=gy, xt=xt, bt=bt):
+            xt.grad = bt.grad = None  # as zero_grad() leaves them: torch takes the returned gradients, adds nothing
+            yt.backward(gy, retain_graph=True)
+
+        timed[f"torch backward{tag}"] = (backward, "torch")
     return timed
 
 
