@@ -24,6 +24,7 @@ import warp as wp
 from .common import FLOATS
 from .common import KERNELS as _COMMON
 from .lorentz import KERNELS as _LORENTZ
+from .registry import merge_overloads
 
 #: (a, b, sign) per plane, in Eq. 27's order of appearance; names are the rotation planes
 PLANES = {
@@ -429,19 +430,9 @@ def _define(T, f64):
     return {name: f for name, f in locals().items() if name in PUBLIC or name in HELPERS}
 
 
-def _merge() -> dict:
-    """One Function per name, with one overload per float dtype (see the module docstring)."""
-    # float64 first: the float32 eq56_value calls the float64 one
-    first = _define(wp.float64, None)
-    for T in FLOATS:
-        if T is not wp.float64:
-            other = _define(T, first)
-            for name, f in first.items():
-                f.add_overload(other[name])
-    return first
-
-
-_FUNCS = _merge()
+# one Function per name, an overload per float dtype; float64 first: the float32 eq56_value calls the float64 one
+_F64 = _define(wp.float64, None)
+_FUNCS = merge_overloads(_F64, *(_define(T, _F64) for T in FLOATS if T is not wp.float64))
 plane = _FUNCS["plane"]
 rot_vec = _FUNCS["rot_vec"]
 spatial3 = _FUNCS["spatial3"]

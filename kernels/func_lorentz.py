@@ -16,6 +16,7 @@ import warp as wp
 
 from .common import FLOATS
 from .common import KERNELS as _COMMON
+from .registry import merge_overloads
 
 #: the public device functions (re-exported by relvis_warp.func)
 PUBLIC = (
@@ -321,16 +322,7 @@ def _define(T):
     return {name: f for name, f in locals().items() if name in PUBLIC or name in HELPERS}
 
 
-def _merge() -> dict:
-    """One Function per name, with one overload per float dtype (see the module docstring)."""
-    first, *rest = (_define(T) for T in FLOATS)
-    for other in rest:
-        for name, f in first.items():
-            f.add_overload(other[name])
-    return first
-
-
-_FUNCS = _merge()
+_FUNCS = merge_overloads(*(_define(T) for T in FLOATS))  # one Function per name, an overload per float dtype
 speed = _FUNCS["speed"]
 gamma_of_speed = _FUNCS["gamma_of_speed"]
 complement_sq = _FUNCS["complement_sq"]

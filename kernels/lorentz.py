@@ -16,7 +16,7 @@ import warp as wp
 from . import func_lorentz as _f
 from .common import FLOATS, count_invalid, flat_index
 from .common import KERNELS as _COMMON
-from .registry import KernelTable
+from .registry import KernelTable, merge_overloads
 
 #: grid-stride kernels (boost, rotate4d): CUDA blocks of STRIDED_BLOCK threads, ``strided_blocks`` of them per SM
 #: (in each kernel namespace). Their launch bounds (STRIDED_BLOCK, strided_blocks) cap registers at
@@ -346,8 +346,6 @@ def _build(T):
 KERNELS = KernelTable(_build, keys=FLOATS)
 
 #: the public device function (re-exported by relvis_warp.func): one Function, an overload per float dtype
-boost_range = KERNELS[FLOATS[0]].boost_range
-for _T in FLOATS[1:]:
-    boost_range.add_overload(KERNELS[_T].boost_range)
+boost_range = merge_overloads(*({"f": KERNELS[T].boost_range} for T in FLOATS))["f"]
 
 __all__ = ["STRIDED_BLOCK", "KERNELS", "boost_range"]

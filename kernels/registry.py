@@ -7,7 +7,7 @@ import threading
 from collections.abc import Callable, Hashable, Iterable
 from types import SimpleNamespace
 
-__all__ = ["KernelTable"]
+__all__ = ["KernelTable", "merge_overloads"]
 
 
 class KernelTable:
@@ -51,3 +51,24 @@ class KernelTable:
 
     def __repr__(self) -> str:
         return f"KernelTable({self._build.__module__}, built={list(self._entries)!r})"
+
+
+def merge_overloads(first: dict, *others: dict) -> dict:
+    """One Warp ``Function`` per name, with an overload per table: each function of ``others`` (by name) is added to
+    ``first``'s (``Function.add_overload``). Warp merges same-named ``@wp.func`` definitions only within one scope, so
+    a factory that defines a module's device functions once per dtype needs this to give users one name.
+
+    Args:
+        first: ``{name: wp.Function}`` of one specialisation (e.g. one dtype).
+        *others: tables of the same names for the other specialisations.
+
+    Returns:
+        ``first``, its functions now carrying every overload.
+
+    Raises:
+        KeyError: a table without one of ``first``'s names.
+    """
+    for other in others:
+        for name, f in first.items():
+            f.add_overload(other[name])
+    return first
