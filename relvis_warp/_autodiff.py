@@ -50,7 +50,7 @@ def _is_torch(v) -> bool:
     return type(v).__module__.split(".")[0] == "torch"
 
 
-def mode(*values) -> str | None:
+def grad_mode(*values) -> str | None:
     """``"torch"`` when a torch tensor requires grad while autograd records, ``"warp"`` when a ``wp.array``
     requires grad, else None (the forward path)."""
     for v in values:
@@ -137,9 +137,9 @@ def boost_backward(T, dev, x, ix, beta, ibeta, sign: float, g, gx, gbeta, accumu
               stream=stream)
 
 
-def apply(op: str, how: str, values: dict, scalars: tuple = (), *, check_beta: bool = False, out=None,
+def grad_apply(op: str, how: str, values: dict, scalars: tuple = (), *, check_beta: bool = False, out=None,
           return_valid: bool = False, device=None):
-    """Run ``op`` on the gradient path ``how`` (:func:`mode`); ``values`` by argument name (None: absent, for
+    """Run ``op`` on the gradient path ``how`` (:func:`grad_mode`); ``values`` by argument name (None: absent, for
     ``transform``'s ``a``). Returns the result in the kind of the first argument."""
     if out is not None:
         raise InputError(f"{op}: out= is not supported while gradients are recorded (the result is a new array)")

@@ -36,8 +36,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from . import _autodiff
 from ._arrays import Call, broadcast_batch, contiguous_view, vec_type, wp_scalar
+from ._autodiff import grad_apply, grad_mode
 from ._validate import raise_if_invalid
 from .kernels import camera as _k
 from .rotation import dof_four_vector
@@ -150,9 +150,9 @@ def projection(K, R, T, *, out=None, device=None):
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
     """
-    how = _autodiff.mode(K, R, T)
+    how = grad_mode(K, R, T)
     if how:
-        return _autodiff.apply("projection", how, {"K": K, "R": R, "T": T}, out=out, device=device)
+        return grad_apply("projection", how, {"K": K, "R": R, "T": T}, out=out, device=device)
     call = Call(device, {"K": (K, (3, 3)), "R": (R, (3, 3)), "T": (T, (3,))})
     res = call.output((3, 4), out=out)
     call.launch(_kern(call).projection, [call.view("K"), call.view("R"), call.view("T"), res.view], bands=True)

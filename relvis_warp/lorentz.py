@@ -34,8 +34,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from . import _autodiff, launch_plan
+from . import launch_plan
 from ._arrays import Call, contiguous_view, vec_type, wp_scalar
+from ._autodiff import grad_apply, grad_mode
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _k
 
@@ -177,14 +178,14 @@ def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, r
     """
     sign = -1.0 if active else 1.0
     sign = -1.0 if active else 1.0
-    how = _autodiff.mode(beta)
+    how = grad_mode(beta)
     if how:
         if axis is None:
-            return _autodiff.apply("boost_matrix", how, {"beta": beta}, (sign,), check_beta=check, out=out,
+            return grad_apply("boost_matrix", how, {"beta": beta}, (sign,), check_beta=check, out=out,
                                    return_valid=return_valid, device=device)
         if axis not in _AXES:
             raise ValueError(f"axis: expected None, 'x', 'y', 'z', 0, 1 or 2, got {axis!r}")
-        return _autodiff.apply("axis_boost_matrix", how, {"speed": beta}, (_AXES[axis], sign), check_beta=check,
+        return grad_apply("axis_boost_matrix", how, {"speed": beta}, (_AXES[axis], sign), check_beta=check,
                                out=out, return_valid=return_valid, device=device)
     if axis is None:
         call = Call(device, {"beta": (beta, (3,))})
@@ -224,9 +225,9 @@ def boost(x, beta, *, active: bool = False, check: bool = True, return_valid: bo
         ValueError: with ``check=True``, an invalid velocity; the argument errors of the module docstring.
         TypeError: the argument errors of the module docstring.
     """
-    how = _autodiff.mode(x, beta)
+    how = grad_mode(x, beta)
     if how:
-        return _autodiff.apply("boost", how, {"x": x, "beta": beta}, (-1.0 if active else 1.0,), check_beta=check,
+        return grad_apply("boost", how, {"x": x, "beta": beta}, (-1.0 if active else 1.0,), check_beta=check,
                                out=out, return_valid=return_valid, device=device)
     call = Call(device, {"x": (x, (4,)), "beta": (beta, (3,))})
     _checked(call, "beta", check)
@@ -393,9 +394,9 @@ def transform(x, L, a=None, *, out=None, device=None):
     Raises:
         ValueError, TypeError: the argument errors of the module docstring.
     """
-    how = _autodiff.mode(x, L, a)
+    how = grad_mode(x, L, a)
     if how:
-        return _autodiff.apply("transform", how, {"x": x, "L": L, "a": a}, out=out, device=device)
+        return grad_apply("transform", how, {"x": x, "L": L, "a": a}, out=out, device=device)
     if a is None:
         a = np.zeros(4)
     call = Call(device, {"x": (x, (4,)), "L": (L, (4, 4)), "a": (a, (4,))})

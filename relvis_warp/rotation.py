@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _autodiff, launch_plan
+from . import launch_plan
 from ._arrays import Call, to_numpy, wp_scalar
+from ._autodiff import grad_apply, grad_mode
 from ._validate import raise_if_invalid
 from .kernels import lorentz as _lk
 from .kernels import rotation as _k
@@ -134,9 +135,9 @@ def rotation4d(psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None)
         [[0. 0. 1. 0.]]
     """
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
-    how = _autodiff.mode(*vals)
+    how = grad_mode(*vals)
     if how:
-        return _autodiff.apply("rotation4d", how, dict(zip(_ANG, vals, strict=True)), out=out, device=device)
+        return grad_apply("rotation4d", how, dict(zip(_ANG, vals, strict=True)), out=out, device=device)
     call = Call(device, {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
     res = call.output((4, 4), out=out)
     call.launch(_kern(call).rotation4d, [call.view(n) for n in _ANG] + [res.view], bands=True)
@@ -164,9 +165,9 @@ def rotate4d(x, psi, theta, phi, psi_t, theta_t, phi_t, *, out=None, device=None
         ValueError, TypeError: the argument errors of the module docstring.
     """
     vals = (psi, theta, phi, psi_t, theta_t, phi_t)
-    how = _autodiff.mode(x, *vals)
+    how = grad_mode(x, *vals)
     if how:
-        return _autodiff.apply("rotate4d", how, {"x": x} | dict(zip(_ANG, vals, strict=True)), out=out, device=device)
+        return grad_apply("rotate4d", how, {"x": x} | dict(zip(_ANG, vals, strict=True)), out=out, device=device)
     call = Call(device, {"x": (x, (4,))} | {n: (v, ()) for n, v in zip(_ANG, vals, strict=True)})
     if all(int(np.prod(call.args[n].batch)) == 1 for n in _ANG):
         nthreads = launch_plan.strided_plan(call, "x", _ANG, _kern(call).strided_blocks)
