@@ -31,14 +31,13 @@ from .kernels import autodiff as _k
 class _Op:
     args: tuple[tuple[str, tuple[int, ...]], ...]  # (name, inner shape) in the kernel's order
     out: tuple[int, ...]  # the result's inner shape
-    scalars: int = 0  # trailing scalar kernel arguments (before the output)
 
 
 _ANGLES = tuple((n, ()) for n in ("psi", "theta", "phi", "psi_t", "theta_t", "phi_t"))
 OPS = {
-    "boost": _Op((("x", (4,)), ("beta", (3,))), (4,), 1),
-    "boost_matrix": _Op((("beta", (3,)),), (4, 4), 1),
-    "axis_boost_matrix": _Op((("speed", ()),), (4, 4), 2),
+    "boost": _Op((("x", (4,)), ("beta", (3,))), (4,)),
+    "boost_matrix": _Op((("beta", (3,)),), (4, 4)),
+    "axis_boost_matrix": _Op((("speed", ()),), (4, 4)),
     "rotation4d": _Op(_ANGLES, (4, 4)),
     "rotate4d": _Op((("x", (4,)),) + _ANGLES, (4,)),
     "transform": _Op((("x", (4,)), ("L", (4, 4)), ("a", (4,))), (4,)),
@@ -93,19 +92,6 @@ def _batch_of(name: str, shape: tuple[int, ...], inner: tuple[int, ...]) -> tupl
     return tuple(shape[: len(shape) - len(inner)])
 
 
-def _check_velocity(name: str, host: np.ndarray) -> None:
-    """The forward path's ``check=True`` for the gradient path: ValueError naming the first invalid velocity
-    (``name`` "beta": ``(..., 3)`` vectors; "speed": ``(...)`` signed speeds)."""
-    b = host.reshape(-1, 3) if name == "beta" else host.reshape(-1, 1)
-    bad = ~(np.isfinite(b).all(axis=1) & (np.einsum("ij,ij->i", b, b) < 1.0))
-    if bad.any():
-        first = int(np.flatnonzero(bad)[0])
-        batch = host.shape[:-1] if name == "beta" else host.shape
-        idx = np.unravel_index(first, batch) if batch else ()
-        raise ValueError(f"{name}: {int(bad.sum())} of {len(b)} entries are invalid (|beta| >= 1 or not finite); "
-                         f"first at index {tuple(int(i) for i in idx)}: {np.array2string(b[first], precision=6)}")
-
-
 SHARED_BLOCK = 256  # threads per block of the one-velocity boost backward (kernels.autodiff._boost_bwd_shared)
 
 
@@ -137,7 +123,7 @@ def boost_backward(T, dev, x, ix, beta, ibeta, sign: float, g, gx, gbeta, accumu
               stream=stream)
 
 
-def grad_apply(op: str, how: str, values: dict, scalars: tuple = (), *, check_beta: bool = False, out=None,
+def grad_apply(op: str, how: str, values: dict, scalars: tuple = (), *, out=None,
           return_valid: bool = False, device=None):
     """Run ``op`` on the gradient path ``how`` (:func:`grad_mode`); ``values`` by argument name (None: absent, for
     ``transform``'s ``a``). Returns the result in the kind of the first argument."""
@@ -147,8 +133,8 @@ def grad_apply(op: str, how: str, values: dict, scalars: tuple = (), *, check_be
         raise InputError(f"{op}: return_valid is not supported while gradients are recorded")
     spec = OPS[op]
     if how == "torch":
-        return _torch_apply(op, spec, values, scalars, check_beta, device)
-    return _warp_apply(op, spec, values, scalars, check_beta, device)
+        return _torch_apply(op, spec, values, scalars, device)
+    return _warp_apply(op, spec, values, scalars, device)
 
 
 # -- wp.Tape -------------------------------------------------------------------------------------------------------
@@ -182,7 +168,7 @@ def _warp_view(name: str, v, T, inner, device) -> tuple[wp.array, tuple[int, ...
     return view, batch
 
 
-def _warp_apply(op, spec, values, scalars, check_beta, device):
+def _warp_apply(op, spec, values, scalars, device):
     first = next(v for v in values.values() if isinstance(v, wp.array))
     T = _scalar_type(first.dtype)
     dev = wp.get_device(device if device is not None else first.device)
@@ -195,9 +181,6 @@ def _warp_apply(op, spec, values, scalars, check_beta, device):
             continue
         views[name], batches[name] = _warp_view(name, v, T, inner, dev)
     out_batch = np.broadcast_shapes(*(b for b in batches.values() if b is not None))
-    if check_beta:
-        name = spec.args[0][0] if op == "axis_boost_matrix" else "beta"
-        _check_velocity(name, views[name].numpy())
     n = math.prod(out_batch)
     # every element is written: no fill of the result (its gradient starts at zero, for the adjoints to add into)
     res = wp.empty(tuple(out_batch) + spec.out, dtype=T, device=dev, requires_grad=True)
@@ -258,14 +241,14 @@ def _function():
             n = math.prod(out_batch)
             res = torch.empty(out_batch + spec.out, dtype=tensors[0].dtype, device=tensors[0].device)
             idx = [_index(b if b is not None else out_batch, out_batch, dev) for b in batches]
-            ctx.meta = (op, T, dev, n, scalars, present, idx, [tuple(t.shape) for t in tensors])
+            ctx.meta = (op, T, dev, n, scalars, present, idx)
             ctx.save_for_backward(*tensors, res)
             _launch(spec, T, dev, n, op, tensors, present, idx, scalars, res, None, None)
             return res
 
         @staticmethod
         def backward(ctx, grad):
-            op, T, dev, n, scalars, present, idx, shapes = ctx.meta
+            op, T, dev, n, scalars, present, idx = ctx.meta
             *tensors, res = ctx.saved_tensors
             spec = OPS[op]
             need = ctx.needs_input_grad[3:]
@@ -327,7 +310,7 @@ def _launch(spec, T, dev, n, op, tensors, present, idx, scalars, res, grads, gra
                   adj_outputs=[_flat(grad_out, spec.out, T)], adjoint=True, device=dev, stream=stream)
 
 
-def _torch_apply(op, spec, values, scalars, check_beta, device):
+def _torch_apply(op, spec, values, scalars, device):
     import torch
 
     first = next(v for v in values.values() if _is_torch(v))
@@ -354,8 +337,4 @@ def _torch_apply(op, spec, values, scalars, check_beta, device):
         _batch_of(name, tuple(t.shape), inner)
         tensors.append(t.contiguous())  # differentiable: the gradient comes back in t's layout
         present.append(True)
-    if check_beta:
-        name = "speed" if op == "axis_boost_matrix" else "beta"
-        b = tensors[[n for n, _ in spec.args].index(name)]
-        _check_velocity(name, b.detach().cpu().numpy())
     return _function().apply(op, tuple(scalars), tuple(present), *tensors)

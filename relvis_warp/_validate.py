@@ -18,7 +18,8 @@ def raise_if_invalid(call: Call, name: str, count_kernel, what: str) -> None:
     if int(np.prod(dim)) == 0:
         return
     counts = wp.array(np.array([0, np.iinfo(np.int64).max], dtype=np.int64), device=call.device)
-    wp.launch(count_kernel, dim=dim, inputs=[view, counts], device=call.device)
+    # a check is no part of any gradient: never recorded on an active wp.Tape
+    wp.launch(count_kernel, dim=dim, inputs=[view, counts], device=call.device, record_tape=False)
     n, first = (int(v) for v in counts.numpy())
     if n == 0:
         return

@@ -74,6 +74,13 @@ def _checked(call: Call, name: str, check: bool, speed: bool = False) -> None:
         raise_if_invalid(call, name, kern, _INVALID)
 
 
+def _checked_for_grad(beta, inner: tuple, check: bool, device, speed: bool = False) -> None:
+    """:func:`_checked` for the gradient path: the same count kernel and message on the velocities' values."""
+    if check:
+        value = beta.detach() if type(beta).__module__.split(".")[0] == "torch" else beta
+        _checked(Call(device, {"beta": (value, inner)}), "beta", True, speed=speed)
+
+
 def _is_speed(beta) -> bool:
     """A Python number or a 0-d array: one speed |beta| along any axis (a velocity is ``(..., 3)``)."""
     if isinstance(beta, bool):
@@ -181,11 +188,13 @@ def boost_matrix(beta, axis=None, *, active: bool = False, check: bool = True, r
     how = grad_mode(beta)
     if how:
         if axis is None:
-            return grad_apply("boost_matrix", how, {"beta": beta}, (sign,), check_beta=check, out=out,
+            _checked_for_grad(beta, (3,), check, device)
+            return grad_apply("boost_matrix", how, {"beta": beta}, (sign,), out=out,
                                    return_valid=return_valid, device=device)
         if axis not in _AXES:
             raise ValueError(f"axis: expected None, 'x', 'y', 'z', 0, 1 or 2, got {axis!r}")
-        return grad_apply("axis_boost_matrix", how, {"speed": beta}, (_AXES[axis], sign), check_beta=check,
+        _checked_for_grad(beta, (), check, device, speed=True)
+        return grad_apply("axis_boost_matrix", how, {"speed": beta}, (_AXES[axis], sign),
                                out=out, return_valid=return_valid, device=device)
     if axis is None:
         call = Call(device, {"beta": (beta, (3,))})
@@ -227,7 +236,8 @@ def boost(x, beta, *, active: bool = False, check: bool = True, return_valid: bo
     """
     how = grad_mode(x, beta)
     if how:
-        return grad_apply("boost", how, {"x": x, "beta": beta}, (-1.0 if active else 1.0,), check_beta=check,
+        _checked_for_grad(beta, (3,), check, device)
+        return grad_apply("boost", how, {"x": x, "beta": beta}, (-1.0 if active else 1.0,),
                                out=out, return_valid=return_valid, device=device)
     call = Call(device, {"x": (x, (4,)), "beta": (beta, (3,))})
     _checked(call, "beta", check)

@@ -167,7 +167,7 @@ def test_gradient_path_errors(rng):
     y = rv.boost(x, np.array([0.6, 0.9, 0.0]), check=False)
     assert np.isnan(y.numpy()).all()
     speed = wp.array(np.array([0.5, 1.5]), dtype=wp.float64, requires_grad=True)
-    with pytest.raises(ValueError, match=r"speed: 1 of 2 entries are invalid.*index \(1,\)"):
+    with pytest.raises(ValueError, match=r"beta: 1 of 2 entries are invalid.*index \(1,\)"):
         rv.boost_matrix(speed, axis="x")
     assert np.isnan(rv.boost_matrix(speed, axis="x", check=False).numpy()[1]).all()
     wide = wp.array(rng.uniform(-1, 1, (4, 8)), dtype=wp.float64, requires_grad=True)
